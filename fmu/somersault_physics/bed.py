@@ -1,0 +1,146 @@
+"""The weightless trampoline bed (paper Eq. 1 and Appendix A, with the signs of DESIGN.md).
+
+In contact while the ankle is below the bed's rest level (y_ankle < surface_y):
+    dy = surface_y - y_ankle, dy' = -vy_ankle; dx = x_ankle - x_touchdown, dx' = vx_ankle
+    theta4 = pi/2 - phi_foot wrapped to (-pi, pi], theta4' = -w_foot
+    Ry = max(0, ky2 dy^2 + ky1 dy + (cy2 dy^2 + cy1 dy) dy')       [N]  (the canvas cannot pull)
+    Rx = -(kx dx + cx dx')                                          [N]
+    MA = k_theta theta4 + c_theta theta4', k_theta = max(0, ktheta_slope dy + ktheta_offset)  [N m]
+Out of contact all three are zero and the touchdown point is forgotten. The paper gives the
+rotational stiffness as 22 dy - 0.2 in N m per degree; here it is stored per radian.
+"""
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from .checks import finite
+
+DEG = 180.0 / math.pi
+
+
+@dataclass(frozen=True)
+class BedCoefficients:
+    """Bed law coefficients, SI; defaults are the paper's Appendix A values."""
+
+    ky2: float = 6230.0                 # N/m^2   vertical stiffness, quadratic term
+    ky1: float = 1530.0                 # N/m     vertical stiffness, linear term
+    cy2: float = 178.0                  # N s/m^3 vertical damping, quadratic term
+    cy1: float = 43.5                   # N s/m^2 vertical damping, linear term
+    kx: float = 240.0                   # N/m     horizontal stiffness
+    cx: float = 660.0                   # N s/m   horizontal damping
+    ktheta_slope: float = 22.0 * DEG    # N m/(rad m) rotational stiffness growth with deflection
+    ktheta_offset: float = -0.2 * DEG   # N m/rad rotational stiffness at zero deflection
+    c_theta: float = 1.2                # N m s/rad rotational damping
+    surface_y: float = 0.0              # m       rest level of the bed
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            finite(f"bed {f.name}", value)
+            if f.name not in ("ktheta_offset", "surface_y") and value < 0.0:
+                raise ValueError(f"bed {f.name} = {value} must be >= 0 ({UNITS[f.name]}): "
+                                 "a negative stiffness or damping makes the canvas push energy in")
+
+    def to_parameters(self):
+        return asdict(self)
+
+
+UNITS = {"ky2": "N/m2", "ky1": "N/m", "cy2": "N.s/m3", "cy1": "N.s/m2", "kx": "N/m", "cx": "N.s/m",
+         "ktheta_slope": "N.m/(rad.m)", "ktheta_offset": "N.m/rad", "c_theta": "N.m.s/rad", "surface_y": "m"}
+
+
+def load_bed(path):
+    """Read bed coefficients from a JSON file {"coefficients": {name: value}}; errors name the file."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read bed file ({exc})") from None
+    coeffs = data.get("coefficients", data)
+    known = {f.name for f in fields(BedCoefficients)}
+    unknown = [k for k in coeffs if k not in known]
+    if unknown:
+        raise ValueError(f"{path}: unknown bed coefficient(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+    try:
+        return BedCoefficients(**{k: float(v) for k, v in coeffs.items()})
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+def wrap_angle(theta):
+    """Wrap an angle to (-pi, pi] [rad]."""
+    return np.pi - np.mod(np.pi - np.asarray(theta, dtype=float), 2.0 * np.pi)
+
+
+def in_contact(coef, ankle_y):
+    """True where the ankle is below the bed's rest level."""
+    return np.asarray(ankle_y) < coef.surface_y
+
+
+def bed_reaction(coef, ankle_x, ankle_y, ankle_vx, ankle_vy, phi_foot, w_foot, touchdown_x):
+    """Bed reaction on the ankle and foot, arrays of any common shape.
+
+    Parameters
+    ----------
+    coef : BedCoefficients
+    ankle_x, ankle_y : ankle position [m]; ankle_vx, ankle_vy : its velocity [m/s]
+    phi_foot : foot angle [rad]; w_foot : its rate [rad/s]
+    touchdown_x : ankle x at first contact [m] (ignored out of contact)
+
+    Returns
+    -------
+    R : ndarray, shape (..., 3)
+        [Rx, Ry, MA] in [N, N, N m]; zero out of contact.
+    contact : ndarray of bool, shape (...)
+    """
+    args = np.broadcast_arrays(*(finite(name, v) for name, v in (
+        ("ankle_x", ankle_x), ("ankle_y", ankle_y), ("ankle_vx", ankle_vx), ("ankle_vy", ankle_vy),
+        ("phi_foot", phi_foot), ("w_foot", w_foot), ("touchdown_x", touchdown_x))))
+    ax, ay, avx, avy, phi4, w4, x0 = args
+    contact = ay < coef.surface_y
+    dy = np.where(contact, coef.surface_y - ay, 0.0)
+    dyd = -avy
+    Ry = coef.ky2 * dy**2 + coef.ky1 * dy + (coef.cy2 * dy**2 + coef.cy1 * dy) * dyd
+    Ry = np.maximum(Ry, 0.0)
+    Rx = -(coef.kx * (ax - x0) + coef.cx * avx)
+    theta = wrap_angle(np.pi / 2 - phi4)
+    k_theta = np.maximum(0.0, coef.ktheta_slope * dy + coef.ktheta_offset)
+    MA = k_theta * theta + coef.c_theta * (-w4)
+    R = np.stack([Rx, Ry, MA], axis=-1) * contact[..., None]
+    return R, contact
+
+
+def deflection(coef, ankle_y):
+    """Vertical bed deflection dy = surface_y - y_ankle in contact, else 0 [m]."""
+    ay = np.asarray(ankle_y, dtype=float)
+    return np.where(ay < coef.surface_y, coef.surface_y - ay, 0.0)
+
+
+class BedContact:
+    """The bed's one piece of state: the touchdown point, held from first contact until lift-off."""
+
+    def __init__(self, coef):
+        self.coef = coef
+        self.touchdown_x = None  # [m], None out of contact
+
+    def reaction(self, ankle_x, ankle_y, ankle_vx, ankle_vy, phi_foot, w_foot):
+        """Scalar reaction (Rx, Ry, MA) [N, N, N m] and contact flag for the current inputs.
+
+        At the first contact instant, before `update` has stored it, the touchdown point is the
+        current ankle x (dx = 0).
+        """
+        x0 = ankle_x if self.touchdown_x is None else self.touchdown_x
+        R, contact = bed_reaction(self.coef, ankle_x, ankle_y, ankle_vx, ankle_vy, phi_foot, w_foot, x0)
+        return (float(R[0]), float(R[1]), float(R[2])), bool(contact)
+
+    def update(self, ankle_x, ankle_y):
+        """Store the touchdown point at first contact, forget it out of contact."""
+        if in_contact(self.coef, ankle_y):
+            if self.touchdown_x is None:
+                self.touchdown_x = float(ankle_x)
+        else:
+            self.touchdown_x = None

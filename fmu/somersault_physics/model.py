@@ -1,0 +1,264 @@
+"""Equations of motion of the planar 9-DOF trampolinist (paper Eq. 2, Appendix B), compact form.
+
+    M(q) q'' + d(q, q') = f(q) + r + B^T tau
+
+q = [x_hip, y_hip, phi_trunk, phi_thigh, phi_shank, phi_foot, phi_upper_arm, phi_forearm, phi_head]
+[m, m, rad x 7]. Angles are absolute, from the downward vertical, counter-clockwise positive; a
+segment points from its proximal joint along e(phi) = (sin phi, -cos phi).
+
+Every centre of mass is C_i = H + sum_j L_ij e(phi_j) with a constant 7x7 lever matrix L. With
+mu = L^T m and K = L^T diag(m) L + diag(J):
+    M = [[m I2, [mu cos phi; mu sin phi]], [sym, K_jk cos(phi_j - phi_k)]]
+    d = [-sum mu_j sin phi_j w_j^2, sum mu_j cos phi_j w_j^2, sum_k K_jk sin(phi_j - phi_k) w_k^2]
+    f = [0, -m g, -g mu_j sin phi_j]
+Every function takes one state, shape (9,), or a batch, shape (n, 9), and returns the same leading shape.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .body import SEGMENTS
+from .checks import finite, state_vector
+
+G_DEFAULT = 9.81  # [m/s^2]
+N_Q = 9
+JOINTS = ("hip", "knee", "ankle", "shoulder", "elbow", "neck")
+COORDINATES = ("x_hip", "y_hip", "phi_trunk", "phi_thigh", "phi_shank", "phi_foot",
+               "phi_upper_arm", "phi_forearm", "phi_head")
+RATES = ("vx_hip", "vy_hip", "w_trunk", "w_thigh", "w_shank", "w_foot",
+         "w_upper_arm", "w_forearm", "w_head")
+
+# Joint torque distribution (DESIGN.md): column j of B^T has +1 in the distal angle's row and -1 in
+# the proximal angle's row (the paper prints the magnitudes; its minus signs were lost).
+_JOINT_SEGMENTS = ((0, 1), (1, 2), (2, 3), (0, 4), (4, 5), (0, 6))  # (proximal, distal) segment index
+BT = np.zeros((N_Q, 6))
+for _j, (_p, _d) in enumerate(_JOINT_SEGMENTS):
+    BT[2 + _p, _j] = -1.0
+    BT[2 + _d, _j] = 1.0
+BT.setflags(write=False)
+# Uncontrolled directions (paper Eq. 3): x, y and a rigid rotation of all segments; D^T B^T = 0.
+D = np.zeros((N_Q, 3))
+D[0, 0] = D[1, 1] = 1.0
+D[2:, 2] = 1.0
+D.setflags(write=False)
+
+
+@dataclass(frozen=True, eq=False)
+class Params:
+    """Constant arrays of one body: masses m (7,), inertias J (7,), levers L (7, 7), mu (7,), K (7, 7)."""
+
+    m: np.ndarray
+    J: np.ndarray
+    L: np.ndarray
+    mu: np.ndarray
+    K: np.ndarray
+    total_mass: float
+    g: float
+    lengths: dict  # ls, l1, l2, l3, l5 and drawing lengths [m]
+
+
+def params_from_body(body, g=G_DEFAULT):
+    """Build the constant model arrays of a Body (see module docstring)."""
+    g = float(finite("g", g))
+    if g < 0.0:
+        raise ValueError(f"g = {g} must be >= 0 [m/s^2]")
+    v = body.value
+    ls, l1 = v("trunk", "shoulder"), v("trunk", "neck")
+    l2, l3, l5 = v("thigh", "length"), v("shank", "length"), v("upper_arm", "length")
+    c = [v(s, "com") for s in SEGMENTS]
+    m = np.array([v(s, "mass") for s in SEGMENTS])
+    J = np.array([v(s, "inertia") for s in SEGMENTS])
+    L = np.zeros((7, 7))
+    L[0, 0] = c[0]                              # trunk: H + c1 e1
+    L[1, 1] = c[1]                              # thigh: H + c2 e2
+    L[2, 1], L[2, 2] = l2, c[2]                 # shank: K + c3 e3
+    L[3, 1], L[3, 2], L[3, 3] = l2, l3, c[3]    # foot: A + c4 e4
+    L[4, 0], L[4, 4] = ls, c[4]                 # upper arm: S + c5 e5
+    L[5, 0], L[5, 4], L[5, 5] = ls, l5, c[5]    # forearm with hand: E + c6 e6
+    L[6, 0], L[6, 6] = l1, c[6]                 # head: W + c7 e7
+    mu = L.T @ m
+    K = L.T @ (m[:, None] * L) + np.diag(J)
+    lengths = dict(ls=ls, l1=l1, l2=l2, l3=l3, l5=l5, foot=body.drawing_length("foot"),
+                   forearm=body.drawing_length("forearm"), head=body.drawing_length("head"))
+    for a in (m, J, L, mu, K):
+        a.setflags(write=False)
+    return Params(m=m, J=J, L=L, mu=mu, K=K, total_mass=float(m.sum()), g=g, lengths=lengths)
+
+
+def mass_matrix(p, q):
+    """Generalized mass matrix M(q), shape (..., 9, 9) [kg, kg m, kg m^2]."""
+    q = state_vector("q", q)
+    phi = q[..., 2:]
+    c, s = np.cos(phi), np.sin(phi)
+    M = np.empty(q.shape[:-1] + (N_Q, N_Q))
+    M[..., 0, 0] = M[..., 1, 1] = p.total_mass
+    M[..., 0, 1] = M[..., 1, 0] = 0.0
+    M[..., 0, 2:] = M[..., 2:, 0] = p.mu * c
+    M[..., 1, 2:] = M[..., 2:, 1] = p.mu * s
+    # cos(phi_j - phi_k) = c_j c_k + s_j s_k
+    M[..., 2:, 2:] = p.K * (c[..., :, None] * c[..., None, :] + s[..., :, None] * s[..., None, :])
+    return M
+
+
+def velocity_forces(p, q, qd):
+    """Centrifugal generalized forces d(q, q'), shape (..., 9) [N, N m]."""
+    q, qd = state_vector("q", q), state_vector("qd", qd)
+    phi = q[..., 2:]
+    c, s = np.cos(phi), np.sin(phi)
+    w2 = qd[..., 2:] ** 2
+    d = np.empty(np.broadcast_shapes(q.shape, qd.shape))
+    d[..., 0] = -np.sum(p.mu * s * w2, axis=-1)
+    d[..., 1] = np.sum(p.mu * c * w2, axis=-1)
+    # sin(phi_j - phi_k) = s_j c_k - c_j s_k
+    sjk = s[..., :, None] * c[..., None, :] - c[..., :, None] * s[..., None, :]
+    d[..., 2:] = np.einsum("...jk,...k->...j", p.K * sjk, w2)
+    return d
+
+
+def gravity_forces(p, q):
+    """Gravitational generalized forces f(q), shape (..., 9) [N, N m]."""
+    q = state_vector("q", q)
+    f = np.zeros(q.shape)
+    f[..., 1] = -p.total_mass * p.g
+    f[..., 2:] = -p.g * p.mu * np.sin(q[..., 2:])
+    return f
+
+
+def point_levers(p, name):
+    """Lever row (7,) of a body point P = H + sum_j lever_j e(phi_j), by name."""
+    L = p.lengths
+    lev = np.zeros(7)
+    table = {
+        "hip": {},
+        "shoulder": {0: L["ls"]},
+        "neck": {0: L["l1"]},
+        "knee": {1: L["l2"]},
+        "ankle": {1: L["l2"], 2: L["l3"]},
+        "toe": {1: L["l2"], 2: L["l3"], 3: L["foot"]},
+        "elbow": {0: L["ls"], 4: L["l5"]},
+        "wrist": {0: L["ls"], 4: L["l5"], 5: L["forearm"]},
+        "head_top": {0: L["l1"], 6: L["head"]},
+    }
+    if name not in table:
+        raise ValueError(f"unknown point {name!r}; known: {', '.join(sorted(table))}, com")
+    for j, value in table[name].items():
+        lev[j] = value
+    return lev
+
+
+POINTS = ("hip", "knee", "ankle", "toe", "shoulder", "elbow", "wrist", "neck", "head_top", "com")
+
+
+def point_position(p, q, name):
+    """Position of a named point (see POINTS), shape (..., 2) [m]."""
+    q = state_vector("q", q)
+    lev = p.mu / p.total_mass if name == "com" else point_levers(p, name)
+    phi = q[..., 2:]
+    return np.stack([q[..., 0] + np.sum(lev * np.sin(phi), -1),
+                     q[..., 1] - np.sum(lev * np.cos(phi), -1)], axis=-1)
+
+
+def point_velocity(p, q, qd, name):
+    """Velocity of a named point, shape (..., 2) [m/s]."""
+    q, qd = state_vector("q", q), state_vector("qd", qd)
+    lev = p.mu / p.total_mass if name == "com" else point_levers(p, name)
+    phi, w = q[..., 2:], qd[..., 2:]
+    return np.stack([qd[..., 0] + np.sum(lev * np.cos(phi) * w, -1),
+                     qd[..., 1] + np.sum(lev * np.sin(phi) * w, -1)], axis=-1)
+
+
+def point_jacobian(p, q, name):
+    """Jacobian dP/dq of a named point, shape (..., 2, 9) [m/m, m/rad]."""
+    q = state_vector("q", q)
+    lev = p.mu / p.total_mass if name == "com" else point_levers(p, name)
+    phi = q[..., 2:]
+    Jp = np.zeros(q.shape[:-1] + (2, N_Q))
+    Jp[..., 0, 0] = Jp[..., 1, 1] = 1.0
+    Jp[..., 0, 2:] = lev * np.cos(phi)
+    Jp[..., 1, 2:] = lev * np.sin(phi)
+    return Jp
+
+
+def bed_forces(p, q, reaction):
+    """Generalized force r of the bed reaction [Rx, Ry, MA] at the ankle, shape (..., 9).
+
+    r = J_A^T [Rx, Ry] + MA on the phi_foot row (MA counter-clockwise on the foot).
+    """
+    q = state_vector("q", q)
+    R = state_vector("bed reaction", reaction, 3)
+    phi2, phi3 = q[..., 3], q[..., 4]
+    l2, l3 = p.lengths["l2"], p.lengths["l3"]
+    Rx, Ry = R[..., 0], R[..., 1]
+    r = np.zeros(np.broadcast_shapes(q.shape, R.shape[:-1] + (N_Q,)))
+    r[..., 0] = Rx
+    r[..., 1] = Ry
+    r[..., 3] = l2 * (Rx * np.cos(phi2) + Ry * np.sin(phi2))
+    r[..., 4] = l3 * (Rx * np.cos(phi3) + Ry * np.sin(phi3))
+    r[..., 5] = R[..., 2]
+    return r
+
+
+def joint_forces(tau):
+    """B^T tau, shape (..., 9) [N m]."""
+    tau = state_vector("tau", tau, 6)
+    return tau @ BT.T
+
+
+def generalized_forces(p, q, qd, tau=None, reaction=None):
+    """Right-hand side h = f + r + B^T tau - d, shape (..., 9)."""
+    h = gravity_forces(p, q) - velocity_forces(p, q, qd)
+    if tau is not None:
+        h = h + joint_forces(tau)
+    if reaction is not None:
+        h = h + bed_forces(p, q, reaction)
+    return h
+
+
+def accelerations(p, q, qd, tau=None, reaction=None):
+    """Forward dynamics q'' = M^-1 (f + r + B^T tau - d) (paper Eq. 8), shape (..., 9)."""
+    M = mass_matrix(p, q)
+    h = generalized_forces(p, q, qd, tau, reaction)
+    M, h = np.broadcast_arrays(M, h[..., None])
+    return np.linalg.solve(M, h)[..., 0]
+
+
+def kinetic_energy(p, q, qd):
+    """T = 1/2 q'^T M q' [J], shape (...)."""
+    qd = state_vector("qd", qd)
+    return 0.5 * np.einsum("...i,...ij,...j->...", qd, mass_matrix(p, q), qd)
+
+
+def potential_energy(p, q):
+    """Gravitational potential energy g m y_com [J], zero at y = 0."""
+    return p.g * p.total_mass * point_position(p, q, "com")[..., 1]
+
+
+def energy(p, q, qd):
+    """Total mechanical energy T + V [J] (the bed's stored energy not included)."""
+    return kinetic_energy(p, q, qd) + potential_energy(p, q)
+
+
+def linear_momentum(p, q, qd):
+    """Linear momentum m v_com [kg m/s], shape (..., 2)."""
+    return p.total_mass * point_velocity(p, q, qd, "com")
+
+
+def angular_momentum(p, q, qd):
+    """Angular momentum about the centre of mass, counter-clockwise positive [kg m^2/s], shape (...).
+
+    H_C = sum_i [m_i (C_i - C) x (v_i - v_C) + J_i w_i] = sum_i m_i C_i x v_i + sum J_i w_i - m C x v_C.
+    """
+    q, qd = state_vector("q", q), state_vector("qd", qd)
+    phi, w = q[..., 2:], qd[..., 2:]
+    e = np.stack([np.sin(phi), -np.cos(phi)], -1)          # (..., 7, 2)
+    n = np.stack([np.cos(phi), np.sin(phi)], -1)
+    H, Hd = q[..., None, :2], qd[..., None, :2]
+    rc = H + np.einsum("ij,...jk->...ik", p.L, e)          # (..., 7, 2) segment centres
+    vc = Hd + np.einsum("ij,...jk->...ik", p.L, n * w[..., None])
+    C = np.einsum("i,...ik->...k", p.m, rc) / p.total_mass
+    vC = np.einsum("i,...ik->...k", p.m, vc) / p.total_mass
+    rel, vrel = rc - C[..., None, :], vc - vC[..., None, :]
+    cross = rel[..., 0] * vrel[..., 1] - rel[..., 1] * vrel[..., 0]
+    return np.sum(p.m * cross, -1) + np.sum(p.J * w, -1)
+
