@@ -1,0 +1,77 @@
+"""`somersault bench`: the benchmark table of every area, written to a file and printed.
+
+Each area is a module `harness.bench_<area>` with `run(quick) -> list of rows`; a row is a dict
+with keys area, quantity, value, unit, target (text, e.g. "<= 30"), met (True/False/None), note.
+Ratios that an issue asks for are measured in one run, since the machines are shared and noisy.
+"""
+
+import importlib
+import json
+import os
+import platform
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+AREAS = ("physics", "fmu", "inverse", "master", "native", "study")
+
+
+def configure(parser):
+    parser.add_argument("--only", default=",".join(AREAS),
+                        help=f"comma-separated areas (default: all of {','.join(AREAS)})")
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run, noisier)")
+    parser.add_argument("--out", type=Path, default=Path("out/bench.json"),
+                        help="results file (JSON; a Markdown table is written beside it)")
+
+
+def machine():
+    return {"platform": platform.platform(), "python": platform.python_version(),
+            "cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+            "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
+
+
+def markdown(rows, info):
+    lines = [f"Measured {info['date']} on {info['platform']}, {info['cpus']} cores, Python {info['python']}.", "",
+             "| area | quantity | value | unit | target | met | note |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        v = r["value"]
+        shown = f"{v:.4g}" if isinstance(v, float) else str(v)
+        met = {True: "yes", False: "**no**", None: ""}[r.get("met")]
+        lines.append(f"| {r['area']} | {r['quantity']} | {shown} | {r.get('unit', '')} | "
+                     f"{r.get('target', '')} | {met} | {r.get('note', '')} |")
+    return "\n".join(lines) + "\n"
+
+
+def atomic_write(path, text):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def run(args):
+    areas = [a.strip() for a in args.only.split(",") if a.strip()]
+    unknown = [a for a in areas if a not in AREAS]
+    if unknown:
+        raise ValueError(f"--only: unknown area(s) {', '.join(unknown)}; known: {', '.join(AREAS)}")
+    rows = []
+    for area in areas:
+        try:
+            module = importlib.import_module(f"harness.bench_{area}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"harness.bench_{area}":
+                raise
+            print(f"[bench] {area}: no benchmark yet", file=sys.stderr)
+            continue
+        t0 = time.perf_counter()
+        print(f"[bench] {area} ...", file=sys.stderr, flush=True)
+        area_rows = module.run(args.quick)
+        print(f"[bench] {area} done in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+        rows += area_rows
+    info = machine()
+    atomic_write(args.out, json.dumps({"machine": info, "rows": rows}, indent=2) + "\n")
+    table = markdown(rows, info)
+    atomic_write(args.out.with_suffix(".md"), table)
+    print(table)
+    return 0 if all(r.get("met") is not False for r in rows) else 1
