@@ -1,0 +1,202 @@
+"""Build Athlete.fmu and Bed.fmu with pythonfmu 0.7.0, complete their modelDescription.xml, validate.
+
+    .venv/bin/python fmu/build_fmus.py --out build
+
+Each FMU bundles the whole somersault_physics package (identically, as a pythonfmu project file)
+beside its slave module (athlete_fmu / bed_fmu, names that do not collide in one interpreter).
+pythonfmu writes no units, no output dependencies and no InitialUnknowns, so the modelDescription
+is post-processed inside the zip: units with UnitDefinitions, ModelStructure with Outputs and
+InitialUnknowns and their dependencies, generationTool. Exit 0 when fmpy.validate_fmu finds no
+problem in either FMU, 1 with the messages on stderr otherwise, 2 on bad usage.
+"""
+
+import argparse
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+PACKAGE = HERE / "somersault_physics"
+if str(HERE) not in sys.path:  # run as a script: make somersault_physics and the slaves importable
+    sys.path.insert(0, str(HERE))
+
+from somersault_physics import __version__, interface  # noqa: E402
+from somersault_physics.model import COORDINATES, RATES  # noqa: E402
+
+SLAVES = (("Athlete", HERE / "athlete_fmu.py", interface.ATHLETE),
+          ("Bed", HERE / "bed_fmu.py", interface.BED))
+
+# SI base-unit exponents of every unit in interface.py (FMI 2.0 BaseUnit attributes; rad counted).
+UNITS = {
+    "m": dict(m=1), "m/s": dict(m=1, s=-1), "m/s2": dict(m=1, s=-2), "s": dict(s=1),
+    "rad": dict(rad=1), "rad/s": dict(rad=1, s=-1), "kg": dict(kg=1), "kg.m2": dict(kg=1, m=2),
+    "N": dict(kg=1, m=1, s=-2), "N.m": dict(kg=1, m=2, s=-2), "J": dict(kg=1, m=2, s=-2),
+    "kg.m2/s": dict(kg=1, m=2, s=-1), "N/m2": dict(kg=1, m=-1, s=-2), "N/m": dict(kg=1, s=-2),
+    "N.s/m3": dict(kg=1, m=-2, s=-1), "N.s/m2": dict(kg=1, m=-1, s=-1), "N.s/m": dict(kg=1, s=-1),
+    "N.m/(rad.m)": dict(kg=1, m=1, s=-2, rad=-1), "N.m/rad": dict(kg=1, m=2, s=-2, rad=-1),
+    "N.m.s/rad": dict(kg=1, m=2, s=-1, rad=-1),
+}
+
+# Bed outputs on inputs (direct feedthrough, from the bed law): contact is ankle_y < surface_y,
+# so every output depends on ankle_y; Rx on dx = ankle_x - touchdown x (the touchdown point is
+# discrete state, not a variable) and dx' = ankle_vx; Ry on dy, dy'; MA on dy, theta4, theta4'.
+BED_OUTPUT_INPUTS = {
+    "bed_Rx": ("ankle_x", "ankle_y", "ankle_vx"),
+    "bed_Ry": ("ankle_y", "ankle_vy"),
+    "bed_MA": ("ankle_y", "phi_foot", "w_foot"),
+    "in_contact": ("ankle_y",),
+    "deflection": ("ankle_y",),
+}
+BED_OUTPUT_PARAMETERS = {
+    "bed_Rx": ("kx", "cx", "surface_y"),
+    "bed_Ry": ("ky2", "ky1", "cy2", "cy1", "surface_y"),
+    "bed_MA": ("ktheta_slope", "ktheta_offset", "c_theta", "surface_y"),
+    "in_contact": ("surface_y",),
+    "deflection": ("surface_y",),
+}
+
+
+def _athlete_initial_dependencies():
+    """Athlete outputs in Initialization Mode on the parameters (structural, from model.py)."""
+    body = [e[0] for e in interface.ATHLETE if e[1] == "parameter" and "_" in e[0]
+            and e[0].split("_")[-1] in ("mass", "inertia", "com", "length", "shoulder", "neck")]
+    no_inertia = [n for n in body if not n.endswith("_inertia")]
+    angles = [f"{c}_start" for c in COORDINATES[2:]]
+    rates = [f"{r}_start" for r in RATES[2:]]
+    legs = ["phi_thigh_start", "phi_shank_start", "thigh_length", "shank_length"]
+    deps = {c: (f"{c}_start",) for c in COORDINATES + RATES}
+    deps["ankle_x"] = ("x_hip_start", *legs)
+    deps["ankle_y"] = ("y_hip_start", *legs)
+    deps["ankle_vx"] = ("vx_hip_start", *legs, "w_thigh_start", "w_shank_start")
+    deps["ankle_vy"] = ("vy_hip_start", *legs, "w_thigh_start", "w_shank_start")
+    deps["com_x"] = ("x_hip_start", *angles, *no_inertia)
+    deps["com_y"] = ("y_hip_start", *angles, *no_inertia)
+    deps["angular_momentum"] = (*angles, *rates, *body)
+    deps["energy"] = ("y_hip_start", *angles, "vx_hip_start", "vy_hip_start", *rates, *body, "g")
+    return deps
+
+
+def dependencies(model_name):
+    """(outputs, initial): {output: names it depends on} in Continuous-Time Mode and at initialization."""
+    if model_name == "Athlete":
+        outputs = {e[0]: () for e in interface.ATHLETE if e[1] == "output"}  # no direct feedthrough
+        return outputs, _athlete_initial_dependencies()
+    initial = {k: BED_OUTPUT_INPUTS[k] + BED_OUTPUT_PARAMETERS[k] for k in BED_OUTPUT_INPUTS}
+    return dict(BED_OUTPUT_INPUTS), initial
+
+
+def complete_model_description(xml_bytes, model_name, table):
+    """Return modelDescription.xml bytes with units, ModelStructure and generationTool added."""
+    from lxml import etree
+    import pythonfmu
+
+    root = etree.fromstring(xml_bytes, etree.XMLParser(remove_blank_text=True))
+    root.set("generationTool", f"somersault-fmu {__version__} (pythonfmu {pythonfmu.__version__})")
+    cs = root.find("CoSimulation")
+    cs.set("canInterpolateInputs", "false")
+    cs.set("canGetAndSetFMUstate", "true")
+    cs.set("canHandleVariableCommunicationStepSize", "true")
+
+    variables = root.find("ModelVariables").findall("ScalarVariable")
+    names = [v.get("name") for v in variables]
+    expected = [e[0] for e in table]
+    if names != expected:
+        raise RuntimeError(f"{model_name}: registered variables {names} differ from interface.py {expected}")
+    index = {n: i + 1 for i, n in enumerate(names)}  # ModelStructure indices are 1-based
+    used = []
+    for v, (name, causality, unit, desc, start) in zip(variables, table):
+        if int(v.get("valueReference")) != index[name] - 1:
+            raise RuntimeError(f"{model_name}: {name} has valueReference {v.get('valueReference')}, "
+                               f"expected its 0-based position {index[name] - 1} in interface.py")
+        real = v.find("Real")
+        if real is not None:
+            if unit not in UNITS:
+                raise RuntimeError(f"{model_name}: {name} has unit {unit!r} without a UnitDefinition")
+            real.set("unit", unit)
+            if unit not in used:
+                used.append(unit)
+
+    for old in root.findall("UnitDefinitions"):
+        root.remove(old)
+    units = etree.Element("UnitDefinitions")
+    for u in used:
+        unit = etree.SubElement(units, "Unit", name=u)
+        etree.SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
+    cs.addnext(units)  # schema order: CoSimulation, UnitDefinitions, ..., ModelVariables, ModelStructure
+
+    if root.find("DefaultExperiment") is None:
+        raise RuntimeError(f"{model_name}: the slave class declares no default_experiment")
+
+    outputs, initial = dependencies(model_name)
+    old = root.find("ModelStructure")
+    structure = etree.Element("ModelStructure")
+    node = etree.SubElement(structure, "Outputs")
+    for name in (e[0] for e in table if e[1] == "output"):
+        etree.SubElement(node, "Unknown", index=str(index[name]),
+                         dependencies=" ".join(str(index[d]) for d in sorted(outputs[name], key=index.get)))
+    node = etree.SubElement(structure, "InitialUnknowns")
+    for name in (e[0] for e in table if e[1] == "output"):
+        etree.SubElement(node, "Unknown", index=str(index[name]),
+                         dependencies=" ".join(str(index[d]) for d in sorted(initial[name], key=index.get)))
+    old.addprevious(structure)
+    root.remove(old)
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+
+
+def rewrite_zip(src, dest, replace):
+    """Copy zip src to dest (atomically), with the members in `replace` {name: bytes} replaced."""
+    dest = Path(dest)
+    tmp = dest.with_name(dest.name + ".tmp")
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            data = replace.get(info.filename)
+            zout.writestr(info.filename, data if data is not None else zin.read(info.filename))
+    tmp.replace(dest)
+
+
+def build_one(model_name, script, table, out_dir):
+    """Build out_dir/<model_name>.fmu from the slave script; returns its path."""
+    from pythonfmu.builder import FmuBuilder
+
+    with tempfile.TemporaryDirectory(prefix="somersault_fmu_") as tmp:
+        tmp = Path(tmp)
+        package = tmp / "somersault_physics"  # a clean copy: sources only, no caches
+        shutil.copytree(PACKAGE, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        raw = FmuBuilder.build_FMU(script, dest=tmp / f"{model_name}.fmu", project_files=[package],
+                                   canGetAndSetFMUstate=True, canInterpolateInputs=False)
+        with zipfile.ZipFile(raw) as z:
+            xml = z.read("modelDescription.xml")
+        xml = complete_model_description(xml, model_name, table)
+        dest = Path(out_dir) / f"{model_name}.fmu"
+        rewrite_zip(raw, dest, {"modelDescription.xml": xml})
+    return dest
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("build"), help="output folder (default: build)")
+    args = parser.parse_args(argv)
+    from fmpy.validation import validate_fmu
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    failed = False
+    for model_name, script, table in SLAVES:
+        try:
+            path = build_one(model_name, script, table, args.out)
+        except Exception as exc:
+            print(f"build_fmus: {model_name}.fmu: build failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+            failed = True
+            continue
+        problems = validate_fmu(str(path))
+        for p in problems:
+            print(f"build_fmus: {path}: {p}", file=sys.stderr)
+        failed |= bool(problems)
+        if not problems:
+            print(f"build_fmus: {path} built and valid")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
