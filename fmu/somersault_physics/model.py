@@ -14,6 +14,7 @@ mu = L^T m and K = L^T diag(m) L + diag(J):
 Every function takes one state, shape (9,), or a batch, shape (n, 9), and returns the same leading shape.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,28 @@ D = np.zeros((N_Q, 3))
 D[0, 0] = D[1, 1] = 1.0
 D[2:, 2] = 1.0
 D.setflags(write=False)
+_BT_PHI = np.ascontiguousarray(BT[2:])  # (7, 6): B^T restricted to the angle rows
+_BT_PHI.setflags(write=False)
+try:  # numpy's solve gufunc without the wrapper of np.linalg.solve (3 us of a 4 us call for 7x7)
+    from numpy.linalg._umath_linalg import solve1 as _solve1
+except ImportError:  # pragma: no cover - other numpy versions
+    _solve1 = None
+
+
+def _state(name, value, size=N_Q):
+    """Fast `checks.state_vector`: a float array whose last axis has `size` entries, all finite.
+
+    The finiteness test of one state is a dot product (NaN or inf propagates into it); any failure,
+    or an overflow of the dot product, is handed to `state_vector`, which raises the same message
+    as before or returns the array if it is finite after all.
+    """
+    arr = value if type(value) is np.ndarray and value.dtype == np.float64 else np.asarray(value, dtype=float)
+    if arr.ndim == 1:
+        if arr.shape[0] == size and math.isfinite(arr.dot(arr)):
+            return arr
+    elif arr.ndim > 1 and arr.shape[-1] == size and np.isfinite(arr).all():
+        return arr
+    return state_vector(name, value, size)
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +79,20 @@ class Params:
     total_mass: float
     g: float
     lengths: dict  # ls, l1, l2, l3, l5 and drawing lengths [m]
+
+    def __post_init__(self):
+        # Derived constants of the fast paths (private; not part of the dataclass fields).
+        K, mu, m = np.asarray(self.K, float), np.asarray(self.mu, float), float(self.total_mass)
+        derived = {
+            "_Kr": K - np.outer(mu, mu) / m,          # hip block eliminated: A = Kr .* cos(phi_j - phi_k)
+            "_g_mu": -float(self.g) * mu,             # f_phi = _g_mu * sin(phi)
+            "_mg": m * float(self.g),
+            "_lev_ankle": np.array([0.0, self.lengths["l2"], self.lengths["l3"], 0.0, 0.0, 0.0, 0.0]),
+        }
+        for name, value in derived.items():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+            object.__setattr__(self, name, value)
 
 
 def params_from_body(body, g=G_DEFAULT):
@@ -88,7 +125,7 @@ def params_from_body(body, g=G_DEFAULT):
 
 def mass_matrix(p, q):
     """Generalized mass matrix M(q), shape (..., 9, 9) [kg, kg m, kg m^2]."""
-    q = state_vector("q", q)
+    q = _state("q", q)
     phi = q[..., 2:]
     c, s = np.cos(phi), np.sin(phi)
     M = np.empty(q.shape[:-1] + (N_Q, N_Q))
@@ -101,27 +138,37 @@ def mass_matrix(p, q):
     return M
 
 
+def _velocity_terms(p, c, s, w2):
+    """(-d_x, -d_y, -d_phi) from cos, sin (..., 7) and squared rates (..., 7).
+
+    sum_k K_jk sin(phi_j - phi_k) w_k^2 = s_j (K c w^2)_j - c_j (K s w^2)_j (K symmetric), which
+    needs no (..., 7, 7) array.
+    """
+    cw, sw = c * w2, s * w2
+    return sw @ p.mu, -(cw @ p.mu), c * (sw @ p.K) - s * (cw @ p.K)
+
+
 def velocity_forces(p, q, qd):
     """Centrifugal generalized forces d(q, q'), shape (..., 9) [N, N m]."""
-    q, qd = state_vector("q", q), state_vector("qd", qd)
+    q, qd = _state("q", q), _state("qd", qd)
     phi = q[..., 2:]
     c, s = np.cos(phi), np.sin(phi)
-    w2 = qd[..., 2:] ** 2
+    w = qd[..., 2:]
+    mdx, mdy, mdphi = _velocity_terms(p, c, s, w * w)
     d = np.empty(np.broadcast_shapes(q.shape, qd.shape))
-    d[..., 0] = -np.sum(p.mu * s * w2, axis=-1)
-    d[..., 1] = np.sum(p.mu * c * w2, axis=-1)
-    # sin(phi_j - phi_k) = s_j c_k - c_j s_k
-    sjk = s[..., :, None] * c[..., None, :] - c[..., :, None] * s[..., None, :]
-    d[..., 2:] = np.einsum("...jk,...k->...j", p.K * sjk, w2)
+    d[..., 0] = -mdx
+    d[..., 1] = -mdy
+    d[..., 2:] = -mdphi
     return d
 
 
 def gravity_forces(p, q):
     """Gravitational generalized forces f(q), shape (..., 9) [N, N m]."""
-    q = state_vector("q", q)
-    f = np.zeros(q.shape)
-    f[..., 1] = -p.total_mass * p.g
-    f[..., 2:] = -p.g * p.mu * np.sin(q[..., 2:])
+    q = _state("q", q)
+    f = np.empty(q.shape)
+    f[..., 0] = 0.0
+    f[..., 1] = -p._mg
+    f[..., 2:] = p._g_mu * np.sin(q[..., 2:])
     return f
 
 
@@ -152,7 +199,7 @@ POINTS = ("hip", "knee", "ankle", "toe", "shoulder", "elbow", "wrist", "neck", "
 
 def point_position(p, q, name):
     """Position of a named point (see POINTS), shape (..., 2) [m]."""
-    q = state_vector("q", q)
+    q = _state("q", q)
     lev = p.mu / p.total_mass if name == "com" else point_levers(p, name)
     phi = q[..., 2:]
     return np.stack([q[..., 0] + np.sum(lev * np.sin(phi), -1),
@@ -161,7 +208,7 @@ def point_position(p, q, name):
 
 def point_velocity(p, q, qd, name):
     """Velocity of a named point, shape (..., 2) [m/s]."""
-    q, qd = state_vector("q", q), state_vector("qd", qd)
+    q, qd = _state("q", q), _state("qd", qd)
     lev = p.mu / p.total_mass if name == "com" else point_levers(p, name)
     phi, w = q[..., 2:], qd[..., 2:]
     return np.stack([qd[..., 0] + np.sum(lev * np.cos(phi) * w, -1),
@@ -170,7 +217,7 @@ def point_velocity(p, q, qd, name):
 
 def point_jacobian(p, q, name):
     """Jacobian dP/dq of a named point, shape (..., 2, 9) [m/m, m/rad]."""
-    q = state_vector("q", q)
+    q = _state("q", q)
     lev = p.mu / p.total_mass if name == "com" else point_levers(p, name)
     phi = q[..., 2:]
     Jp = np.zeros(q.shape[:-1] + (2, N_Q))
@@ -185,8 +232,8 @@ def bed_forces(p, q, reaction):
 
     r = J_A^T [Rx, Ry] + MA on the phi_foot row (MA counter-clockwise on the foot).
     """
-    q = state_vector("q", q)
-    R = state_vector("bed reaction", reaction, 3)
+    q = _state("q", q)
+    R = _state("bed reaction", reaction, 3)
     phi2, phi3 = q[..., 3], q[..., 4]
     l2, l3 = p.lengths["l2"], p.lengths["l3"]
     Rx, Ry = R[..., 0], R[..., 1]
@@ -201,7 +248,7 @@ def bed_forces(p, q, reaction):
 
 def joint_forces(tau):
     """B^T tau, shape (..., 9) [N m]."""
-    tau = state_vector("tau", tau, 6)
+    tau = _state("tau", tau, 6)
     return tau @ BT.T
 
 
@@ -215,17 +262,120 @@ def generalized_forces(p, q, qd, tau=None, reaction=None):
     return h
 
 
+def _cholesky_solve(A, b):
+    """Solve A x = b for a stack of SPD matrices, vectorised over the stack.
+
+    A : (7, 7, n), b : (7, n) (the stack index last, so every entry is a contiguous vector);
+    returns x (7, n). Right-looking Cholesky A = L L^T, then two triangular solves.
+    """
+    A = A.copy()
+    x = b.copy()
+    n = A.shape[0]
+    for j in range(n):
+        A[j, j] = np.sqrt(A[j, j])
+        if j + 1 < n:
+            col = A[j + 1:, j] / A[j, j]
+            A[j + 1:, j] = col
+            A[j + 1:, j + 1:] -= col[:, None] * col[None, :]
+    for j in range(n):                       # L y = b
+        x[j] /= A[j, j]
+        if j + 1 < n:
+            x[j + 1:] -= A[j + 1:, j] * x[j]
+    for j in range(n - 1, -1, -1):           # L^T x = y
+        if j + 1 < n:
+            x[j] -= np.einsum("in,in->n", A[j + 1:, j], x[j + 1:])
+        x[j] /= A[j, j]
+    return x
+
+
+def _accelerations_one(p, q, qd, tau, reaction):
+    """`accelerations` for one checked state (9,): the same equations with fewer array operations."""
+    m, mu, K = p.total_mass, p.mu, p.K
+    phi = q[2:]
+    c, s = np.cos(phi), np.sin(phi)
+    w = qd[2:]
+    w2 = w * w
+    cw, sw = c * w2, s * w2
+    hx = float(sw @ mu)
+    hy = -float(cw @ mu) - p._mg
+    hphi = c * (K @ sw) - s * (K @ cw) + p._g_mu * s
+    if tau is not None:
+        hphi += _BT_PHI @ tau
+    if reaction is not None:
+        Rx, Ry, MA = reaction.tolist()
+        hx += Rx
+        hy += Ry
+        hphi += p._lev_ankle * (Rx * c + Ry * s)
+        hphi[3] += MA
+    muc, mus = mu * c, mu * s
+    A = p._Kr * (np.multiply.outer(c, c) + np.multiply.outer(s, s))
+    b = hphi - (hx / m) * muc - (hy / m) * mus
+    phidd = _solve1(A, b, signature="dd->d") if _solve1 is not None else np.linalg.solve(A, b)
+    if not math.isfinite(phidd.dot(phidd)):     # singular A: let numpy raise LinAlgError
+        phidd = np.linalg.solve(A, b)
+    out = np.empty(N_Q)
+    out[0] = (hx - muc @ phidd) / m
+    out[1] = (hy - mus @ phidd) / m
+    out[2:] = phidd
+    return out
+
+
+_CHOLESKY_MIN_BATCH = 256  # below this many states LAPACK's batched solve is faster
+
+
 def accelerations(p, q, qd, tau=None, reaction=None):
-    """Forward dynamics q'' = M^-1 (f + r + B^T tau - d) (paper Eq. 8), shape (..., 9)."""
-    M = mass_matrix(p, q)
-    h = generalized_forces(p, q, qd, tau, reaction)
-    M, h = np.broadcast_arrays(M, h[..., None])
-    return np.linalg.solve(M, h)[..., 0]
+    """Forward dynamics q'' = M^-1 (f + r + B^T tau - d) (paper Eq. 8), shape (..., 9).
+
+    The hip rows are eliminated: with C = [mu cos phi; mu sin phi] (2, 7) and h = [h_H, h_phi],
+    ((K - mu mu^T / m) .* cos(phi_j - phi_k)) phi'' = h_phi - C^T h_H / m and H'' = (h_H - C phi'') / m.
+    """
+    q, qd = _state("q", q), _state("qd", qd)
+    if tau is not None:
+        tau = _state("tau", tau, 6)
+    if reaction is not None:
+        reaction = _state("bed reaction", reaction, 3)
+    if q.ndim == 1 and qd.ndim == 1 and (tau is None or tau.ndim == 1) and (
+            reaction is None or reaction.ndim == 1):
+        return _accelerations_one(p, q, qd, tau, reaction)
+    m = p.total_mass
+    phi = q[..., 2:]
+    c, s = np.cos(phi), np.sin(phi)
+    w = qd[..., 2:]
+    hx, hy, hphi = _velocity_terms(p, c, s, w * w)      # -d
+    hy = hy - p._mg
+    hphi = hphi + p._g_mu * s
+    if tau is not None:
+        hphi = hphi + tau @ _BT_PHI.T
+    if reaction is not None:
+        Rx, Ry, MA = reaction[..., 0], reaction[..., 1], reaction[..., 2]
+        hx = hx + Rx
+        hy = hy + Ry
+        hphi = hphi + p._lev_ankle * (Rx[..., None] * c + Ry[..., None] * s)
+        hphi[..., 3] += MA
+    muc, mus = p.mu * c, p.mu * s
+    shape = np.broadcast_shapes(q.shape[:-1], hphi.shape[:-1])
+    b = hphi - (muc * hx[..., None] + mus * hy[..., None]) / m
+    b = np.broadcast_to(b, shape + (7,))
+    n = math.prod(shape)
+    if n >= _CHOLESKY_MIN_BATCH:
+        cT = np.broadcast_to(c, shape + (7,)).reshape(n, 7).T.copy()     # (7, n)
+        sT = np.broadcast_to(s, shape + (7,)).reshape(n, 7).T.copy()
+        A = p._Kr[:, :, None] * (cT[:, None] * cT[None, :] + sT[:, None] * sT[None, :])
+        phidd = _cholesky_solve(A, b.reshape(n, 7).T.copy()).T.reshape(shape + (7,))
+    else:
+        A = p._Kr * (c[..., :, None] * c[..., None, :] + s[..., :, None] * s[..., None, :])
+        A = np.broadcast_to(A, shape + (7, 7))
+        phidd = np.linalg.solve(A, b[..., None])[..., 0]
+    out = np.empty(shape + (N_Q,))
+    out[..., 0] = (hx - np.sum(muc * phidd, -1)) / m
+    out[..., 1] = (hy - np.sum(mus * phidd, -1)) / m
+    out[..., 2:] = phidd
+    return out
 
 
 def kinetic_energy(p, q, qd):
     """T = 1/2 q'^T M q' [J], shape (...)."""
-    qd = state_vector("qd", qd)
+    qd = _state("qd", qd)
     return 0.5 * np.einsum("...i,...ij,...j->...", qd, mass_matrix(p, q), qd)
 
 
@@ -249,7 +399,7 @@ def angular_momentum(p, q, qd):
 
     H_C = sum_i [m_i (C_i - C) x (v_i - v_C) + J_i w_i] = sum_i m_i C_i x v_i + sum J_i w_i - m C x v_C.
     """
-    q, qd = state_vector("q", q), state_vector("qd", qd)
+    q, qd = _state("q", q), _state("qd", qd)
     phi, w = q[..., 2:], qd[..., 2:]
     e = np.stack([np.sin(phi), -np.cos(phi)], -1)          # (..., 7, 2)
     n = np.stack([np.cos(phi), np.sin(phi)], -1)
