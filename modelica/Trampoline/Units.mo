@@ -1,0 +1,26 @@
+within Trampoline;
+package Units "SI quantity types (the subset of Modelica.Units.SI that the package uses)"
+  type Time = Real(final quantity = "Time", final unit = "s") "Time [s]";
+  type Length = Real(final quantity = "Length", final unit = "m") "Length [m]";
+  type Position = Real(final quantity = "Length", final unit = "m") "Position [m]";
+  type Velocity = Real(final quantity = "Velocity", final unit = "m/s") "Velocity [m/s]";
+  type Acceleration = Real(final quantity = "Acceleration", final unit = "m/s2") "Acceleration [m/s2]";
+  type Angle = Real(final quantity = "Angle", final unit = "rad", displayUnit = "deg") "Angle [rad]";
+  type AngularVelocity = Real(final quantity = "AngularVelocity", final unit = "rad/s") "Angular velocity [rad/s]";
+  type AngularAcceleration = Real(final quantity = "AngularAcceleration", final unit = "rad/s2") "Angular acceleration [rad/s2]";
+  type Mass = Real(final quantity = "Mass", final unit = "kg", min = 0) "Mass [kg]";
+  type MomentOfInertia = Real(final quantity = "MomentOfInertia", final unit = "kg.m2", min = 0) "Moment of inertia [kg.m2]";
+  type FirstMoment = Real(final quantity = "FirstMomentOfMass", final unit = "kg.m") "First moment of mass [kg.m]";
+  type Force = Real(final quantity = "Force", final unit = "N") "Force [N]";
+  type Torque = Real(final quantity = "Torque", final unit = "N.m") "Torque or moment [N.m]";
+  type Energy = Real(final quantity = "Energy", final unit = "J") "Energy [J]";
+  type AngularMomentum = Real(final quantity = "AngularMomentum", final unit = "kg.m2/s") "Angular momentum [kg.m2/s]";
+  type TranslationalSpringConstant = Real(final quantity = "TranslationalSpringConstant", final unit = "N/m") "Translational stiffness [N/m]";
+  type TranslationalDampingConstant = Real(final quantity = "TranslationalDampingConstant", final unit = "N.s/m") "Translational damping [N.s/m]";
+  type RotationalSpringConstant = Real(final quantity = "RotationalSpringConstant", final unit = "N.m/rad") "Rotational stiffness [N.m/rad]";
+  type RotationalDampingConstant = Real(final quantity = "RotationalDampingConstant", final unit = "N.m.s/rad") "Rotational damping [N.m.s/rad]";
+  type QuadraticSpringConstant = Real(final quantity = "QuadraticSpringConstant", final unit = "N/m2") "Stiffness of a force growing with the square of a deflection [N/m2]";
+  type QuadraticDampingConstant = Real(final quantity = "QuadraticDampingConstant", final unit = "N.s/m3") "Damping growing with the square of a deflection [N.s/m3]";
+  type LinearDampingGrowth = Real(final quantity = "LinearDampingGrowth", final unit = "N.s/m2") "Damping growing linearly with a deflection [N.s/m2]";
+  type RotationalStiffnessGrowth = Real(final quantity = "RotationalStiffnessGrowth", final unit = "N.m/(rad.m)") "Rotational stiffness per metre of deflection [N.m/(rad.m)]";
+end Units;
