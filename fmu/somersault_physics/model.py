@@ -116,6 +116,7 @@ def params_from_body(body, g=G_DEFAULT):
     L[6, 0], L[6, 6] = l1, c[6]                 # head: W + c7 e7
     mu = L.T @ m
     K = L.T @ (m[:, None] * L) + np.diag(J)
+    K = 0.5 * (K + K.T)     # exactly symmetric (the matrix product may round K_jk and K_kj apart)
     lengths = dict(ls=ls, l1=l1, l2=l2, l3=l3, l5=l5, foot=body.drawing_length("foot"),
                    forearm=body.drawing_length("forearm"), head=body.drawing_length("head"))
     for a in (m, J, L, mu, K):
