@@ -1,0 +1,485 @@
+"""The fmpy co-simulation master: a thin stepping loop over two FMU2Slave instances (Athlete, Bed).
+
+One communication step from t_n to t_{n+1} = t0 + (n+1) h (an integer grid, never t += h):
+  1. read the athlete's outputs at t_n (they depend on its state only);
+  2. bed inputs <- athlete outputs (the coupled signals of interface.ATHLETE_TO_BED), read the bed's
+     reaction: the bed has direct feedthrough, so it is read after its inputs are set;
+  3. athlete inputs <- bed reaction and the joint torques, held constant over the step;
+  4. doStep both.
+Where the held inputs are evaluated (Coupling.scheme):
+  - the torques tau(t) (a cubic spline of the inverse dynamics) at the step midpoint t_n + h/2: of all
+    constants held over [t_n, t_{n+1}], the midpoint value integrates tau with an O(h^3) local
+    error (midpoint rule), the start value with O(h^2); with "zoh" they are taken at t_n;
+  - "midpoint" (default): the bed is read at the athlete's outputs extrapolated to the midpoint
+    (positions with the output rates, rates linearly from the last two points), so the held
+    reaction is the midpoint reaction to O(h^2): a second-order coupling. Closed-loop feedback is
+    evaluated the same way, from the same extrapolated state;
+  - "zoh": the bed and the feedback at t_n, the plain first-order Gauss-Seidel coupling;
+  - iterative=True: the step is repeated with rollback (fmi2GetFMUstate/fmi2SetFMUstate) and the
+    bed read at the average of the outputs at t_n and at the tentative t_{n+1}, until the held
+    reaction changes by less than `tol` [N, N m] (an implicit midpoint coupling).
+A finer step in contact (Coupling.contact_step) divides h; the grid is then t0 + k h_contact.
+Every FMU is terminated and freed on every path. An FMI call that fails (fmpy's FMICallException,
+wrapped in FMUError with the FMU's logged messages) stops the run: the result so far is returned
+with `partial=True` and the failure message. Results are numpy structured arrays, `time` first.
+"""
+
+import ctypes
+import math
+import shutil
+import tempfile
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+from somersault_physics import interface
+from somersault_physics.model import BT, COORDINATES, JOINTS, RATES
+
+STATE = COORDINATES + RATES
+TAU = tuple(f"tau_{j}" for j in JOINTS)
+FB = tuple(f"fb_{j}" for j in JOINTS)
+BED_OUT = ("bed_Rx", "bed_Ry", "bed_MA")
+ATHLETE_EXTRA = ("ankle_x", "ankle_y", "ankle_vx", "ankle_vy", "com_x", "com_y", "angular_momentum", "energy")
+# Result columns: time, state, the held inputs of the step that starts at that time, bed flags.
+FIELDS = ("time",) + STATE + ATHLETE_EXTRA + TAU + FB + BED_OUT + ("in_contact", "deflection")
+RESULT_DTYPE = np.dtype([(n, "f8") for n in FIELDS])
+# Athlete outputs whose time derivative is another athlete output (used to extrapolate).
+RATE_OF = {"ankle_x": "ankle_vx", "ankle_y": "ankle_vy", "phi_foot": "w_foot"}
+SCHEMES = ("midpoint", "zoh")
+
+
+class FMUError(RuntimeError):
+    """An FMI call failed: names the FMU, the function, the status, the time and the FMU's messages."""
+
+    def __init__(self, fmu, function, status, time, messages):
+        label = {1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}.get(status, "illegal")
+        text = f"{fmu}: {function} failed with status {status} ({label}) at t = {time:.6g} s"
+        if messages:
+            text += ": " + " | ".join(messages[-3:])
+        super().__init__(text)
+        self.fmu, self.function, self.status, self.time, self.messages = fmu, function, status, time, messages
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """How the two FMUs are coupled.
+
+    step : communication step h [s]; contact_step : smaller step used while the ankle is in or near
+    contact [s] (must divide h), None for h everywhere; scheme : "midpoint" or "zoh" (module
+    docstring); iterative : repeat each step with rollback until the held bed reaction agrees to
+    tol [N, N m], at most max_iter times.
+    """
+
+    step: float = 1e-3
+    contact_step: float = None
+    scheme: str = "midpoint"
+    iterative: bool = False
+    tol: float = 1e-3
+    max_iter: int = 20
+
+    def __post_init__(self):
+        if not (math.isfinite(self.step) and self.step > 0):
+            raise ValueError(f"communication step = {self.step!r} s must be > 0")
+        if self.contact_step is not None:
+            ratio = self.step / self.contact_step
+            if not (self.contact_step > 0 and abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1):
+                raise ValueError(f"contact step = {self.contact_step!r} s must divide the step {self.step!r} s")
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"coupling scheme {self.scheme!r}: expected one of {', '.join(SCHEMES)}")
+        if not (self.tol > 0 and self.max_iter >= 1):
+            raise ValueError(f"iteration tol = {self.tol!r} must be > 0 and max_iter = {self.max_iter!r} >= 1")
+
+    @property
+    def ticks(self):
+        """(fine grid step [s], fine ticks per normal step)."""
+        if self.contact_step is None:
+            return self.step, 1
+        k = int(round(self.step / self.contact_step))
+        return self.step / k, k
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """Joint stiffness and damping around a reference motion (closed loop).
+
+    tau_fb = kp (rel_ref(t) - rel) + kd (rel_ref'(t) - rel') per joint, rel = relative joint angle
+    (distal minus proximal segment angle, B q). kp (6,) [N m/rad], kd (6,) [N m s/rad];
+    reference(t) -> (q (9,), q' (9,)) [m, rad, m/s, rad/s].
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+    reference: object
+
+    def torque(self, t, q, qd):
+        """Feedback torques (6,) [N m] at time t [s] for the state q, q' (9,)."""
+        q_ref, qd_ref = self.reference(t)
+        rel_err = (np.asarray(q_ref) - q) @ BT
+        rate_err = (np.asarray(qd_ref) - qd) @ BT
+        return self.kp * rel_err + self.kd * rate_err
+
+
+@dataclass
+class Result:
+    """A co-simulation result: `data` structured array (time first), `partial` and the failure, if any."""
+
+    data: np.ndarray
+    partial: bool = False
+    failure: str = None
+    stats: dict = field(default_factory=dict)
+
+    def state(self):
+        """q, q' as arrays (n, 9), (n, 9)."""
+        return (np.stack([self.data[n] for n in COORDINATES], -1),
+                np.stack([self.data[n] for n in RATES], -1))
+
+
+class Slave:
+    """One FMU2Slave with its value references, fast real get/set and its log messages."""
+
+    def __init__(self, fmu_path, name, unzipdir=None):
+        self.name = name
+        self.path = Path(fmu_path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"{self.path}: no such FMU (run ./build.sh to build it)")
+        self._own_dir = unzipdir is None
+        self.unzipdir = extract(str(self.path)) if unzipdir is None else str(unzipdir)
+        self.md = read_model_description(self.unzipdir)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.types = {v.name: v.type for v in self.md.modelVariables}
+        self.messages = []
+        self.time = 0.0
+        self.fmu = None
+        self._instantiated = False
+        self._initialized = False
+        self._buffers = {}
+
+    # --- life cycle ---------------------------------------------------------------------------
+    def instantiate(self, start_time):
+        self.time = float(start_time)
+
+        def logger(env, instance, status, category, message):
+            self.messages.append(message.decode("utf-8", "replace") if message else "")
+
+        self._logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = self._logger
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(ctypes.byref(callbacks))
+        except Exception:  # noqa: BLE001 - the proxy only formats variadic messages
+            pass
+        self._callbacks = callbacks
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
+        self.call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=callbacks, loggingOn=True))
+        self._instantiated = True
+
+    def initialize(self, parameters, start_time, stop_time):
+        self.call("fmi2SetupExperiment", lambda: self.fmu.setupExperiment(startTime=start_time, stopTime=stop_time))
+        self.call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
+        if parameters:
+            names = list(parameters)
+            unknown = [n for n in names if n not in self.vr]
+            if unknown:
+                raise ValueError(f"{self.path}: no variable(s) {', '.join(unknown)} in the FMU")
+            self.set(names, [float(parameters[n]) for n in names])
+        self.call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+        self._initialized = True
+
+    def close(self):
+        """Terminate and free the instance, remove the unzipped files; never raises."""
+        try:
+            if self._initialized:
+                try:
+                    self.fmu.terminate()
+                except Exception:  # noqa: BLE001 - a failed FMU may refuse; it is freed anyway
+                    pass
+            if self._instantiated:
+                try:
+                    self.fmu.freeInstance()
+                except Exception:  # noqa: BLE001
+                    pass
+        finally:
+            self._instantiated = self._initialized = False
+            if self._own_dir:
+                shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+    # --- every FMI status goes through here -----------------------------------------------------
+    def call(self, function, thunk):
+        try:
+            return thunk()
+        except FMICallException as exc:
+            raise FMUError(self.name, function, exc.status, self.time, list(self.messages)) from None
+        except Exception as exc:  # noqa: BLE001 - e.g. instantiate returning NULL
+            raise FMUError(self.name, function, 3, self.time, list(self.messages) + [str(exc)]) from None
+
+    def _buf(self, names):
+        key = tuple(names)
+        b = self._buffers.get(key)
+        if b is None:
+            unknown = [n for n in names if n not in self.vr]
+            if unknown:
+                raise ValueError(f"{self.path}: no variable(s) {', '.join(unknown)} in the FMU")
+            if any(self.types[n] != "Real" for n in names):
+                raise ValueError(f"{self.path}: {names} must all be Real variables")
+            n = len(names)
+            b = ((ctypes.c_uint * n)(*[self.vr[x] for x in names]), (ctypes.c_double * n)(), n)
+            self._buffers[key] = b
+        return b
+
+    def get(self, names):
+        """Real values of the named variables, ndarray (len(names),)."""
+        vr, buf, n = self._buf(names)
+        self.call("fmi2GetReal", lambda: self.fmu.fmi2GetReal(self.fmu.component, vr, n, buf))
+        return np.frombuffer(buf, dtype=np.float64, count=n).copy()
+
+    def set(self, names, values):
+        vr, buf, n = self._buf(names)
+        buf[:] = [float(v) for v in values]
+        self.call("fmi2SetReal", lambda: self.fmu.fmi2SetReal(self.fmu.component, vr, n, buf))
+
+    def get_flags(self, names):
+        """Values of Real or Boolean variables as floats, ndarray (len(names),); missing names give 0."""
+        out = np.zeros(len(names))
+        for i, n in enumerate(names):
+            if n not in self.vr:
+                continue
+            if self.types[n] == "Boolean":
+                out[i] = float(self.call("fmi2GetBoolean", lambda: self.fmu.getBoolean([self.vr[n]]))[0])
+            elif self.types[n] == "Integer":
+                out[i] = float(self.call("fmi2GetInteger", lambda: self.fmu.getInteger([self.vr[n]]))[0])
+            else:
+                out[i] = self.get([n])[0]
+        return out
+
+    def do_step(self, t, h):
+        self.time = t
+        self.call("fmi2DoStep", lambda: self.fmu.doStep(t, h))
+
+    def get_state(self):
+        return self.call("fmi2GetFMUstate", self.fmu.getFMUstate)
+
+    def set_state(self, state):
+        self.call("fmi2SetFMUstate", lambda: self.fmu.setFMUstate(state))
+
+    def free_state(self, state):
+        self.call("fmi2FreeFMUstate", lambda: self.fmu.freeFMUstate(state))
+
+
+def athlete_parameters(body, x0, g=9.81):
+    """Athlete FMU parameters: the body's values, g and the initial state <name>_start. x0 (18,)."""
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (18,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"initial state must be 18 finite values [q, q'], got shape {x0.shape}")
+    params = dict(body.to_parameters())
+    params["g"] = float(g)
+    params.update({f"{n}_start": float(v) for n, v in zip(STATE, x0)})
+    return params
+
+
+@dataclass(frozen=True)
+class System:
+    """What a run needs besides the inputs: the two FMU files, their parameters and the connections."""
+
+    athlete_fmu: Path
+    bed_fmu: Path
+    athlete_parameters: dict
+    bed_parameters: dict
+    athlete_to_bed: tuple = interface.ATHLETE_TO_BED
+    bed_to_athlete: tuple = interface.BED_TO_ATHLETE
+
+    @classmethod
+    def from_files(cls, body, bed, x0, g=9.81, athlete_fmu=None, bed_fmu=None):
+        """A system from a Body, BedCoefficients and an initial state x0 (18,) [m, rad, m/s, rad/s]."""
+        from .paths import ATHLETE_FMU, BED_FMU
+        return cls(Path(athlete_fmu or ATHLETE_FMU), Path(bed_fmu or BED_FMU),
+                   athlete_parameters(body, x0, g), dict(bed.to_parameters()))
+
+    def with_start(self, x0):
+        """The same system started from another state x0 (18,)."""
+        params = dict(self.athlete_parameters)
+        params.update({f"{n}_start": float(v) for n, v in zip(STATE, np.asarray(x0, dtype=float))})
+        return System(self.athlete_fmu, self.bed_fmu, params, self.bed_parameters,
+                      self.athlete_to_bed, self.bed_to_athlete)
+
+
+def zero_torque(t):
+    return np.zeros(6)
+
+
+def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), progress=None):
+    """Co-simulate from t0 to t1 [s] (t1 - t0 rounded to the grid).
+
+    torque(t) -> (6,) feedforward joint torques [N m]; feedback : Feedback or None.
+    progress(t) is called now and then with the current time [s]. Returns a Result whose data has
+    one row per communication point; the torque/feedback/bed columns of a row are the inputs held
+    over the step that starts there (the last row repeats the step before it).
+    """
+    h_fine, k = coupling.ticks
+    n_ticks = int(round((t1 - t0) / h_fine))
+    if n_ticks < 1:
+        raise ValueError(f"t1 = {t1!r} s must be at least one step after t0 = {t0!r} s")
+    surface_y = float(system.bed_parameters.get("surface_y", 0.0))
+    a_out = [a for a, _ in system.athlete_to_bed]
+    b_in = [b for _, b in system.athlete_to_bed]
+    b_out = [b for b, _ in system.bed_to_athlete]
+    a_in_bed = [a for _, a in system.bed_to_athlete]
+    a_read = list(dict.fromkeys(list(STATE) + list(ATHLETE_EXTRA) + a_out))
+    idx = {n: i for i, n in enumerate(a_read)}
+    rate_idx = [idx[RATE_OF[n]] if RATE_OF.get(n) in idx else None for n in a_out]
+    sig_idx = [idx[n] for n in a_out]
+    iy = a_out.index("ankle_y")
+    rows = []
+    wall0 = _time.perf_counter()
+    stats = {"steps": 0, "iterations": 0, "max_iterations": 0, "unconverged_steps": 0}
+    athlete = Slave(system.athlete_fmu, "Athlete")
+    bed = Slave(system.bed_fmu, "Bed")
+    failure = None
+    midpoint = coupling.scheme == "midpoint"
+    try:
+        for s in (athlete, bed):
+            s.instantiate(t0)
+        athlete.initialize(system.athlete_parameters, t0, t1)
+        bed.initialize(system.bed_parameters, t0, t1)
+        y = athlete.get(a_read)
+        slope = np.zeros_like(y)  # d/dt of every athlete output, from the last two points
+        tick = 0
+        last_report = -math.inf
+        while tick < n_ticks:
+            t = t0 + tick * h_fine
+            near = y[idx["ankle_y"]] + min(y[idx["ankle_vy"]], 0.0) * 2 * coupling.step < surface_y + 0.01
+            dt_ticks = min(1 if (k > 1 and near) else k, n_ticks - tick)
+            h = dt_ticks * h_fine
+            bed.time = athlete.time = t
+            y_sig = y[sig_idx]
+            if midpoint:
+                # outputs at t + s: positions with their rate outputs, the rest with the last slope
+                d_sig = np.array([y[ri] if ri is not None else slope[i] for i, ri in zip(sig_idx, rate_idx)])
+                t_fb = t + 0.5 * h
+                q_fb, qd_fb = y[:9] + 0.5 * h * y[9:18], y[9:18] + 0.5 * h * slope[9:18]
+                reaction = _held_reaction(bed, b_in, b_out, lambda s_: y_sig + s_ * d_sig, h, iy, surface_y)
+            else:
+                t_fb, q_fb, qd_fb = t, y[:9], y[9:18]
+                bed.set(b_in, y_sig)
+                reaction = bed.get(b_out)
+            tau_ff = np.asarray(torque(t + 0.5 * h if midpoint else t), dtype=float)
+            tau_fb = feedback.torque(t_fb, q_fb, qd_fb) if feedback is not None else np.zeros(6)
+            flags = bed.get_flags(["in_contact", "deflection"])
+            clear = (feedback is None and y_sig[iy] > surface_y + 0.01
+                     and y_sig[iy] + min(y[idx["ankle_vy"]], 0.0) * h > surface_y + 0.01)
+            if coupling.iterative and not clear:  # in flight without feedback nothing is coupled
+                reaction, tau_fb, iters = _iterate(athlete, bed, t, h, y, reaction, tau_ff, tau_fb, feedback,
+                                                   a_read, sig_idx, b_in, b_out, a_in_bed, iy, surface_y, coupling)
+                stats["iterations"] += iters
+                stats["max_iterations"] = max(stats["max_iterations"], iters)
+                stats["unconverged_steps"] += iters > coupling.max_iter
+                bed.set(b_in, y_sig)  # the bed's own step (touchdown point) sees the step's start
+            else:
+                athlete.set(TAU + tuple(a_in_bed), np.concatenate([tau_ff + tau_fb, reaction]))
+                athlete.do_step(t, h)
+            bed.do_step(t, h)
+            last_held = (tau_ff, tau_fb, reaction, b_out, flags)
+            rows.append(_row(t, y, a_read, *last_held))
+            tick += dt_ticks
+            athlete.time = bed.time = t0 + tick * h_fine
+            y_new = athlete.get(a_read)
+            slope = (y_new - y) / h
+            y = y_new
+            stats["steps"] += 1
+            if progress is not None and t - last_report >= 0.1:
+                progress(t)
+                last_report = t
+        rows.append(_row(t0 + tick * h_fine, y, a_read, *last_held))
+    except FMUError as exc:
+        failure = str(exc)
+    finally:
+        athlete.close()
+        bed.close()
+    stats["wall_time"] = _time.perf_counter() - wall0
+    data = np.array(rows, dtype=RESULT_DTYPE) if rows else np.zeros(0, dtype=RESULT_DTYPE)
+    return Result(data=data, partial=failure is not None, failure=failure, stats=stats)
+
+
+def _held_reaction(bed, b_in, b_out, signals_at, h, iy, surface_y):
+    """Bed reaction held over a step of h [s]: the bed read at the midpoint of the part of the step
+    in contact, times that part's fraction (so a touchdown or lift-off inside the step gives the
+    right impulse to O(h^2)). signals_at(s) -> the coupled athlete outputs at t + s."""
+    a0, a1 = signals_at(0.0)[iy], signals_at(h)[iy]
+    c0, c1 = a0 < surface_y, a1 < surface_y
+    s_mid, frac = 0.5 * h, 1.0
+    if c0 != c1:
+        s_x = h * (surface_y - a0) / (a1 - a0)  # crossing, linear in the step
+        s_mid, frac = (0.5 * s_x, s_x / h) if c0 else (0.5 * (s_x + h), (h - s_x) / h)
+    bed.set(b_in, signals_at(s_mid))
+    return frac * bed.get(b_out)
+
+
+def _iterate(athlete, bed, t, h, y0, reaction, tau_ff, tau_fb, feedback, a_read, sig_idx, b_in, b_out,
+             a_in_bed, iy, surface_y, coupling):
+    """Repeat the athlete's step with rollback until the held reaction and feedback (from the
+    outputs interpolated between t and the tentative t + h) change by less than coupling.tol
+    [N, N m]; returns (reaction, feedback torques, iterations; > max_iter if not converged)."""
+    state = athlete.get_state()
+    s0 = y0[sig_idx]
+    try:
+        for it in range(1, coupling.max_iter + 1):
+            athlete.set(TAU + tuple(a_in_bed), np.concatenate([tau_ff + tau_fb, reaction]))
+            athlete.do_step(t, h)
+            y1 = athlete.get(a_read)
+            s1 = y1[sig_idx]
+            new = _held_reaction(bed, b_in, b_out, lambda s_: s0 + (s_ / h) * (s1 - s0), h, iy, surface_y)
+            new_fb = tau_fb
+            if feedback is not None:
+                ym = 0.5 * (y0 + y1)
+                new_fb = feedback.torque(t + 0.5 * h, ym[:9], ym[9:18])
+            change = max(np.max(np.abs(new - reaction)), np.max(np.abs(new_fb - tau_fb)))
+            if change <= coupling.tol:
+                return reaction, tau_fb, it
+            athlete.set_state(state)
+            reaction, tau_fb = new, new_fb
+        # Not converged: take the step with the latest values and say so in the statistics.
+        athlete.set(TAU + tuple(a_in_bed), np.concatenate([tau_ff + tau_fb, reaction]))
+        athlete.do_step(t, h)
+        return reaction, tau_fb, coupling.max_iter + 1
+    finally:
+        athlete.free_state(state)
+
+
+def _row(t, y, a_read, tau_ff, tau_fb, reaction, b_out, flags):
+    values = dict(zip(a_read, y.tolist()))
+    values.update(zip(TAU, (tau_ff + tau_fb).tolist()))
+    values.update(zip(FB, np.asarray(tau_fb).tolist()))
+    values.update(zip(b_out, np.asarray(reaction).tolist()))
+    values["in_contact"], values["deflection"] = float(flags[0]), float(flags[1])
+    values["time"] = t
+    return tuple(values.get(n, np.nan) for n in FIELDS)
+
+
+def hermite(result_data, times):
+    """The state resampled at `times` (m,) by cubic Hermite interpolation of q and q' between the
+    communication points (O(h^4)); returns q, q' (m, 9), (m, 9). Times outside the result raise."""
+    t = result_data["time"]
+    times = np.asarray(times, dtype=float)
+    if times.size and (times.min() < t[0] - 1e-9 or times.max() > t[-1] + 1e-9):
+        raise ValueError(f"times [{times.min():.6g}, {times.max():.6g}] s outside the result "
+                         f"[{t[0]:.6g}, {t[-1]:.6g}] s")
+    q = np.stack([result_data[n] for n in COORDINATES], -1)
+    qd = np.stack([result_data[n] for n in RATES], -1)
+    i = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 2)
+    h = (t[i + 1] - t[i])[:, None]
+    s = ((times - t[i])[:, None]) / h
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    qi = h00 * q[i] + h10 * h * qd[i] + h01 * q[i + 1] + h11 * h * qd[i + 1]
+    d00, d10, d01, d11 = (6 * s**2 - 6 * s) / h, 3 * s**2 - 4 * s + 1, (-6 * s**2 + 6 * s) / h, 3 * s**2 - 2 * s
+    # q' interpolated linearly is only O(h^2); the Hermite derivative is O(h^3).
+    qdi = d00 * q[i] + d10 * qd[i] + d01 * q[i + 1] + d11 * qd[i + 1]
+    return qi, qdi
