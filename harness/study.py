@@ -1,0 +1,364 @@
+"""Control-error studies: a study file lists perturbed runs, each run is simulated and its outcomes tabled.
+
+Study file (YAML or JSON), keys:
+    name: back_pike_control_errors       # optional
+    tolerance_deg: 30                    # completed if |rotation - 360 deg| <= this (study_outcomes)
+    horizon_after_landing_s: 0.4         # the run ends this long after the reference landing [s]
+    fmu: {step: 0.001}                   # options of the FMU engine (harness.master.Coupling)
+    direct: {rtol: 1.0e-8}               # options of the direct engine (rtol, atol, max_step [s])
+    runs:                                # single runs: a perturbation spec, optionally a label
+      - {label: nominal}
+      - {shift: {all: 0.02}}
+      - {off: {elbow: {start: 0.6, duration: 0.1}}}
+    grids:                               # each grid: the cartesian product of its axes
+      - axes: {gain.hip: {from: 0.9, to: 1.1, num: 5}}
+      - base: {shift: {all: 0.01}}       # optional spec shared by every point of the grid
+        axes: {gain.hip: [0.9, 1.1], gain.shoulder: [0.9, 1.1]}
+Perturbation specs and axis paths: harness.perturbations. An axis is a list of values or
+{from, to, num} (inclusive, evenly spaced) or {from, to, step}. Runs that perturb the torques the
+same way (same run id) are run once.
+
+Results in the output directory: results.csv (one row per finished run, appended as runs end,
+study_store), study.json (what the results belong to: the setup's digest, the study), the figures.
+A rerun with the same study and setup skips the runs already in results.csv.
+"""
+
+import hashlib
+import itertools
+import json
+import math
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from somersault_physics.bed import load_bed
+from somersault_physics.body import load_body
+from somersault_physics.model import COORDINATES, RATES
+
+from . import perturbations as pt
+from .paths import ATHLETE_FMU, BED_FILE, BED_FMU, DEFAULT_BODY, RECORDINGS
+from .study_engine import ENGINES, FmuBundle, Setup
+from .study_store import ResultsFile, read_results
+
+STUDY_KEYS = ("name", "description", "tolerance_deg", "horizon_after_landing_s", "fmu", "direct", "runs", "grids")
+HORIZON_AFTER_LANDING = 0.4  # [s] default
+RESULTS = "results.csv"
+MANIFEST = "study.json"
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run: its id (hash of the normalised spec), a label and the normalised spec."""
+
+    run_id: str
+    label: str
+    spec: dict
+
+    @property
+    def spec_json(self):
+        return json.dumps(self.spec, sort_keys=True, separators=(",", ":"))
+
+    @classmethod
+    def of(cls, spec, label=None):
+        norm = pt.normalize(spec)
+        return cls(pt.run_id(norm), label or pt.label(norm), norm)
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed study file: its settings and the distinct runs, in file order."""
+
+    name: str
+    runs: tuple
+    tolerance_deg: float = 30.0
+    horizon_after_landing_s: float = HORIZON_AFTER_LANDING
+    fmu: dict = None
+    direct: dict = None
+    source: str = ""
+
+
+def _axis(where, values):
+    if isinstance(values, list) and values:
+        return values
+    if isinstance(values, dict) and set(values) in ({"from", "to", "num"}, {"from", "to", "step"}):
+        a, b = float(values["from"]), float(values["to"])
+        if "num" in values:
+            n = int(values["num"])
+            if n < 1:
+                raise ValueError(f"{where}: num = {n} must be >= 1")
+            return [float(v) for v in np.linspace(a, b, n)]
+        step = float(values["step"])
+        if not step > 0 or b < a:
+            raise ValueError(f"{where}: expected step > 0 and to >= from, got {values}")
+        n = int(math.floor((b - a) / step + 1e-9))
+        return [a + k * step for k in range(n + 1)]
+    raise ValueError(f"{where}: expected a non-empty list of values or {{from, to, num}} or {{from, to, step}}, "
+                     f"got {values!r}")
+
+
+def parse_study(data, source="study"):
+    """A Study from the study file's mapping; errors name the file, the entry and the key."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: expected a mapping with keys among {', '.join(STUDY_KEYS)}")
+    unknown = [k for k in data if k not in STUDY_KEYS]
+    if unknown:
+        raise ValueError(f"{source}: unknown key(s) {', '.join(map(str, unknown))}; known: {', '.join(STUDY_KEYS)}")
+    runs = []
+    try:
+        for i, entry in enumerate(data.get("runs") or []):
+            where = f"{source}: runs[{i}]"
+            if not isinstance(entry, dict):
+                raise ValueError(f"{where}: expected a mapping (a perturbation spec with an optional label)")
+            entry = dict(entry)
+            lab = entry.pop("label", None)
+            try:
+                runs.append(Run.of(entry, lab))
+            except pt.SpecError as exc:
+                raise ValueError(f"{where}: {exc}") from None
+        for i, grid in enumerate(data.get("grids") or []):
+            where = f"{source}: grids[{i}]"
+            if not isinstance(grid, dict) or "axes" not in grid or not isinstance(grid["axes"], dict) \
+                    or not grid["axes"] or set(grid) - {"axes", "base", "label"}:
+                raise ValueError(f"{where}: expected {{axes: {{path: values}}, base: spec (optional), "
+                                 "label: text (optional)}")
+            paths = list(grid["axes"])
+            axes = [_axis(f"{where}.axes.{p}", grid["axes"][p]) for p in paths]
+            for point in itertools.product(*axes):
+                spec = grid.get("base") or {}
+                for path, value in zip(paths, point):
+                    spec = pt.set_path(spec, path, value)
+                try:
+                    runs.append(Run.of(spec))
+                except pt.SpecError as exc:
+                    raise ValueError(f"{where} at {dict(zip(paths, point))}: {exc}") from None
+    except pt.SpecError as exc:
+        raise ValueError(f"{source}: {exc}") from None
+    if not runs:
+        raise ValueError(f"{source}: no runs (give 'runs' or 'grids')")
+    distinct = {}
+    for r in runs:
+        distinct.setdefault(r.run_id, r)
+    tol = float(data.get("tolerance_deg", 30.0))
+    after = float(data.get("horizon_after_landing_s", HORIZON_AFTER_LANDING))
+    if not (0 < tol < 180):
+        raise ValueError(f"{source}: tolerance_deg = {tol} must be in (0, 180)")
+    if not after > 0:
+        raise ValueError(f"{source}: horizon_after_landing_s = {after} must be > 0 [s]")
+    for key in ("fmu", "direct"):
+        if data.get(key) is not None and not isinstance(data[key], dict):
+            raise ValueError(f"{source}: {key} must be a mapping of engine options")
+    return Study(name=str(data.get("name", Path(source).stem)), runs=tuple(distinct.values()),
+                 tolerance_deg=tol, horizon_after_landing_s=after, fmu=dict(data.get("fmu") or {}),
+                 direct=dict(data.get("direct") or {}), source=str(source))
+
+
+def load_study(path):
+    """Read a study file (.yaml, .yml or .json)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the study file ({exc.strerror})") from None
+    try:
+        if path.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:
+            import yaml
+            data = yaml.safe_load(text)
+    except Exception as exc:  # noqa: BLE001 - yaml and json raise different types
+        raise ValueError(f"{path}: not valid {'JSON' if path.suffix.lower() == '.json' else 'YAML'}: {exc}") from None
+    return parse_study(data, str(path))
+
+
+# ---------------------------------------------------------------------------------------------
+# The recording: start state, nominal torques, reference events.
+
+def recording_dir(recording):
+    """A recording directory from a path or a case name under data/recordings."""
+    p = Path(recording)
+    if p.is_file():
+        p = p.parent
+    if not p.exists() and (RECORDINGS / str(recording)).exists():
+        p = RECORDINGS / str(recording)
+    if not p.is_dir():
+        raise ValueError(f"{recording}: no such recording directory (nor {RECORDINGS / str(recording)})")
+    return p
+
+
+def read_torques(path):
+    """time (n,) [s], tau (n, 6) [N m] from a CSV with columns time, tau_hip, ..., tau_neck."""
+    from somersault_physics.model import JOINTS
+    names = ["time"] + [f"tau_{j}" for j in JOINTS]
+    try:
+        with open(path) as f:
+            header = f.readline().strip().split(",")
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: cannot read the torques ({exc})") from None
+    missing = [n for n in names if n not in header]
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {', '.join(missing)}; expected {', '.join(names)}")
+    cols = [header.index(n) for n in names]
+    arr = data[:, cols]
+    if not np.all(np.isfinite(arr)):
+        i = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise ValueError(f"{path}: non-finite value at t = {arr[i, 0]} s (row {i + 2})")
+    return arr[:, 0], arr[:, 1:]
+
+
+def _state_from_meta(meta):
+    """[q, q'] (18,) from meta.json's initial state, if it has one, else None."""
+    names = COORDINATES + RATES
+    for key in ("initial_state", "start_state", "x0"):
+        s = meta.get(key)
+        if isinstance(s, dict) and all(n in s for n in names):
+            return np.array([float(s[n]) for n in names])
+        if isinstance(s, list) and len(s) == 18:
+            return np.array(s, dtype=float)
+    return None
+
+
+def _state_from_recording(path):
+    """t0 and [q, q'] (18,) at the recording's first sample, from a smoothing spline (harness.smoothing)."""
+    from .smoothing import fit
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    t, q = data[:, 0], data[:, 1:10]
+    n = min(len(t), 25)  # the first ~0.2 s at 120 Hz, inside the first flight
+    sf = fit(t[:n], q[:n])
+    return float(t[0]), np.concatenate([sf(t[0]), sf(t[0], 1)])
+
+
+def _events(meta):
+    ev = meta.get("events", meta)
+    return {k: float(ev[k]) for k in ("touchdown", "takeoff", "landing") if isinstance(ev.get(k), (int, float))}
+
+
+def load_setup(recording, study, body=None, engine="direct", bed=None, athlete_fmu=None, bed_fmu=None,
+               torques=None):
+    """The Setup of a study on a recording directory (truth_torques.csv, meta.json, recording.csv).
+
+    body : body file (default: the recording's body.json, else data/bodies/default.json);
+    torques : torque CSV (default: the recording's truth_torques.csv).
+    """
+    rec = recording_dir(recording)
+    meta_path = rec / "meta.json"
+    try:
+        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{meta_path}: not valid JSON ({exc})") from None
+    body_path = Path(body) if body else (rec / "body.json" if (rec / "body.json").exists() else DEFAULT_BODY)
+    body_obj = load_body(body_path)
+    bed_obj = load_bed(bed or BED_FILE)
+    torque_path = Path(torques) if torques else rec / "truth_torques.csv"
+    if not torque_path.exists():
+        raise ValueError(f"{torque_path}: no torques (the study perturbs the recording's truth torques)")
+    times, values = read_torques(torque_path)
+    x0 = _state_from_meta(meta)
+    t0 = float(meta.get("t0", times[0]))
+    if x0 is None:
+        t0, x0 = _state_from_recording(rec / "recording.csv")
+    ev = _events(meta)
+    landing = ev.get("landing", float(times[-1]))
+    direction = int(meta.get("direction", meta.get("settings", {}).get("direction", 1)))
+    if engine not in ENGINES:
+        raise ValueError(f"--engine {engine!r}: expected one of {', '.join(ENGINES)}")
+    fmus = None
+    options = dict(study.fmu if engine == "fmu" else study.direct)
+    if engine == "fmu":
+        a, b = Path(athlete_fmu or ATHLETE_FMU), Path(bed_fmu or BED_FMU)
+        for f in (a, b):
+            if not f.is_file():
+                raise ValueError(f"{f}: no such FMU; run ./build.sh to build it, or use --engine direct")
+        fmus = FmuBundle.from_files(a, b)
+    return Setup(body=body_obj, bed=bed_obj, t0=t0, x0=x0, torque_times=times, torque_values=values,
+                 t_end=landing + study.horizon_after_landing_s, direction=direction,
+                 tolerance=math.radians(study.tolerance_deg), engine=engine, options=options, fmus=fmus)
+
+
+# ---------------------------------------------------------------------------------------------
+# Running a study into a results directory.
+
+def setup_digest(setup):
+    return hashlib.sha256(json.dumps(setup.describe(), sort_keys=True, default=float).encode()).hexdigest()
+
+
+def _atomic_json(path, obj):
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=float) + "\n")
+    os.replace(tmp, path)
+
+
+def prepare(out, study, setup, fresh=False):
+    """Check or write the manifest of `out`; return {run_id: row} of the runs already finished there.
+
+    A results directory belongs to one setup (recording, body, engine and its options, horizon,
+    tolerance, FMU files): reusing it with another raises ValueError, unless fresh=True, which
+    discards the old results.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest_path, results_path = out / MANIFEST, out / RESULTS
+    digest = setup_digest(setup)
+    if fresh:
+        for p in (results_path, manifest_path):
+            p.unlink(missing_ok=True)
+    if manifest_path.exists():
+        old = json.loads(manifest_path.read_text())
+        if old.get("setup_digest") != digest:
+            raise ValueError(f"{out}: holds results of another setup (recording, body, engine, options or "
+                             "FMUs differ); use another --out or pass --fresh to discard them")
+    elif results_path.exists():
+        raise ValueError(f"{results_path}: results without {manifest_path.name}; use another --out or --fresh")
+    _atomic_json(manifest_path, {"setup_digest": digest, "setup": setup.describe(), "study": study.source,
+                                 "name": study.name})
+    return read_results(results_path)
+
+
+def run_study(study, setup, out, workers=None, scheduler=None, progress=True, fresh=False, retry_failed=False,
+              runs=None):
+    """Run every run of `study` not yet in out/results.csv; return a summary dict.
+
+    workers : local processes (default: one per core); scheduler : a Dask scheduler address (or a
+    distributed.Client) instead of local processes; runs : a subset of study.runs (default all).
+    Summary: total, skipped (already finished), ran, errors ({run_id: text}), counts per class.
+    """
+    from .study_exec import Progress, run_dask, run_local
+
+    done = prepare(out, study, setup, fresh)
+    runs = tuple(study.runs if runs is None else runs)
+    keep = {rid for rid, row in done.items() if not (retry_failed and row["class"] == "failed")}
+    todo = [r for r in runs if r.run_id not in keep]
+    summary = {"total": len(runs), "skipped": len(runs) - len(todo), "ran": 0, "errors": {}}
+    bar = Progress(len(todo), enabled=progress)
+    with ResultsFile(Path(out) / RESULTS) as results:
+        def on_result(row):
+            results.append(row)
+            summary["ran"] += 1
+            bar.update(row["class"])
+
+        def on_error(run, text):
+            summary["errors"][run.run_id] = f"{run.label}: {text}"
+            bar.update(error=True)
+
+        try:
+            if scheduler is not None:
+                run_dask(setup, todo, scheduler, on_result, on_error,
+                         key_prefix=f"somersault-{setup_digest(setup)[:8]}")
+            else:
+                run_local(setup, todo, workers or os.cpu_count() or 1, on_result, on_error)
+        finally:
+            bar.close()
+    rows = read_results(Path(out) / RESULTS)
+    summary["classes"] = {}
+    for r in runs:
+        if r.run_id in rows:
+            c = rows[r.run_id]["class"]
+            summary["classes"][c] = summary["classes"].get(c, 0) + 1
+    return summary
+
+
+def with_engine(setup, engine, options):
+    """The same setup on another engine (for tests and the benchmark)."""
+    return replace(setup, engine=engine, options=dict(options))

@@ -1,0 +1,288 @@
+"""What one study run simulates: the setup (body, bed, start, torques), and the two engines.
+
+Engines (both return a Trajectory):
+  - "fmu": the Athlete and Bed FMUs co-simulated by harness.master.run from t0 to the horizon.
+    The FMU files travel as bytes (FmuBundle) and are unpacked once per worker process into a
+    temporary directory, so no shared disk is needed.
+  - "direct": somersault_physics directly: model.accelerations with bed.bed_reaction, integrated by
+    scipy's solve_ivp (RK45) phase by phase; touchdown and lift-off are located as events, the
+    touchdown point is held through a contact, the run stops at the landing touchdown. Switch-off
+    windows of the torques are integration breakpoints.
+"""
+
+import atexit
+import hashlib
+import math
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicSpline
+
+from somersault_physics import model
+from somersault_physics.bed import BedCoefficients, bed_reaction
+from somersault_physics.interface import MAX_RATE, MAX_SPEED
+
+ENGINES = ("fmu", "direct")
+SAMPLE_STEP = 1e-3  # [s] output grid of the direct engine (events are added exactly)
+
+
+@dataclass(frozen=True, eq=False)
+class ClampedSpline:
+    """Cubic spline of sampled torques, holding the end values outside the samples.
+
+    times (n,) [s], values (n, 6) [N m]; call with t scalar -> (6,), t (m,) -> (m, 6).
+    """
+
+    times: np.ndarray
+    values: np.ndarray
+    spline: CubicSpline = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "spline", CubicSpline(self.times, self.values, axis=0))
+
+    @property
+    def domain(self):
+        return float(self.times[0]), float(self.times[-1])
+
+    def __call__(self, t):
+        return self.spline(np.clip(t, self.times[0], self.times[-1]))
+
+
+@dataclass(frozen=True, eq=False)
+class FmuBundle:
+    """The two FMU files as bytes, with their sha256; `paths()` unpacks them once per process."""
+
+    athlete: bytes
+    bed: bytes
+
+    @classmethod
+    def from_files(cls, athlete_path, bed_path):
+        return cls(Path(athlete_path).read_bytes(), Path(bed_path).read_bytes())
+
+    @property
+    def digest(self):
+        return hashlib.sha256(hashlib.sha256(self.athlete).digest() + hashlib.sha256(self.bed).digest()).hexdigest()
+
+    def paths(self):
+        """(Athlete.fmu, Bed.fmu) paths in this process's temporary directory for this bundle."""
+        key = self.digest
+        if key not in _UNPACKED:
+            d = Path(tempfile.mkdtemp(prefix=f"somersault-fmu-{key[:8]}-"))
+            (d / "Athlete.fmu").write_bytes(self.athlete)
+            (d / "Bed.fmu").write_bytes(self.bed)
+            _UNPACKED[key] = d
+            atexit.register(shutil.rmtree, d, True)
+        d = _UNPACKED[key]
+        return d / "Athlete.fmu", d / "Bed.fmu"
+
+
+_UNPACKED = {}  # per-process cache: bundle digest -> directory holding its FMU files
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """Everything a run needs besides its perturbation; small and picklable.
+
+    body : somersault_physics.body.Body; bed : BedCoefficients; t0 [s]; x0 (18,) [q, q'] at t0;
+    touchdown_x : ankle x at the touchdown [m] if x0 is in contact (None: the ankle x at t0);
+    torque_times (n,) [s], torque_values (n, 6) [N m]: the nominal torques (cubic spline);
+    t_end : horizon [s]; direction : +1 back, -1 front somersault; tolerance : completed if
+    |rotation - 2 pi| <= tolerance [rad]; engine : "fmu" or "direct"; options : engine options
+    (fmu: step [s], contact_step [s], scheme; direct: rtol, atol, max_step [s]); fmus : FmuBundle.
+    """
+
+    body: object
+    bed: BedCoefficients
+    t0: float
+    x0: np.ndarray
+    torque_times: np.ndarray
+    torque_values: np.ndarray
+    t_end: float
+    direction: int = 1
+    tolerance: float = math.radians(30.0)
+    engine: str = "direct"
+    options: dict = field(default_factory=dict)
+    touchdown_x: float = None
+    fmus: FmuBundle = None
+    g: float = model.G_DEFAULT
+
+    def __post_init__(self):
+        x0 = np.asarray(self.x0, dtype=float)
+        if x0.shape != (18,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"initial state must be 18 finite values [q, q'], got {x0!r}")
+        times = np.asarray(self.torque_times, dtype=float)
+        values = np.asarray(self.torque_values, dtype=float)
+        if times.ndim != 1 or values.shape != (times.size, 6) or times.size < 2:
+            raise ValueError(f"torques: expected times (n,) and values (n, 6) with n >= 2, got "
+                             f"{times.shape} and {values.shape}")
+        if not np.all(np.diff(times) > 0):
+            raise ValueError("torques: times must increase strictly")
+        if not (self.t_end > self.t0):
+            raise ValueError(f"horizon t_end = {self.t_end} s must be after t0 = {self.t0} s")
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine {self.engine!r}: expected one of {', '.join(ENGINES)}")
+        if self.engine == "fmu" and self.fmus is None:
+            raise ValueError("engine 'fmu' needs the FMU files (Setup.fmus)")
+        if self.direction not in (1, -1):
+            raise ValueError(f"direction = {self.direction!r}: expected +1 (back) or -1 (front)")
+        object.__setattr__(self, "x0", x0)
+        object.__setattr__(self, "torque_times", times)
+        object.__setattr__(self, "torque_values", values)
+
+    def nominal_torque(self):
+        return ClampedSpline(self.torque_times, self.torque_values)
+
+    def params(self):
+        return model.params_from_body(self.body, self.g)
+
+    def describe(self):
+        """JSON-able summary whose sha256 (`digest`) identifies the setup in a results directory."""
+        h = hashlib.sha256()
+        for a in (self.x0, self.torque_times, self.torque_values):
+            h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+        return {"body": self.body.to_parameters(), "bed": self.bed.to_parameters(), "g": self.g,
+                "t0": self.t0, "t_end": self.t_end, "direction": self.direction,
+                "tolerance_rad": self.tolerance, "engine": self.engine, "options": dict(self.options),
+                "touchdown_x": self.touchdown_x, "arrays_sha256": h.hexdigest(),
+                "fmus_sha256": self.fmus.digest if (self.fmus is not None and self.engine == "fmu") else None}
+
+
+@dataclass
+class Trajectory:
+    """A simulated motion: t (n,) [s], q, qd (n, 9), bed Ry (n,) [N]; failed with a message."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    Ry: np.ndarray
+    failed: bool = False
+    message: str = ""
+
+
+def simulate(setup, torque, breaks=()):
+    """Run the setup's engine with the torque function `torque(t) -> (6,)` [N m]; a Trajectory."""
+    if setup.engine == "direct":
+        return simulate_direct(setup, torque, breaks)
+    return simulate_fmu(setup, torque)
+
+
+def simulate_fmu(setup, torque):
+    """Co-simulate Athlete + Bed FMUs (harness.master.run) from t0 to t_end."""
+    from . import master
+
+    athlete_path, bed_path = setup.fmus.paths()
+    system = master.System.from_files(setup.body, setup.bed, setup.x0, setup.g, athlete_path, bed_path)
+    opts = {k: v for k, v in setup.options.items() if k in ("step", "contact_step", "scheme", "iterative")}
+    res = master.run(system, setup.t0, setup.t_end, torque=torque, coupling=master.Coupling(**opts))
+    d = res.data
+    q, qd = res.state() if d.size else (np.zeros((0, 9)), np.zeros((0, 9)))
+    return Trajectory(t=np.asarray(d["time"]), q=q, qd=qd, Ry=np.asarray(d["bed_Ry"]),
+                      failed=bool(res.partial), message=res.failure or "")
+
+
+def _ankle_height(p, x, surface_y):
+    return model.point_position(p, x[:9], "ankle")[1] - surface_y
+
+
+def simulate_direct(setup, torque, breaks=()):
+    """Integrate the equations of motion with the bed law, phase by phase, to the landing touchdown.
+
+    Landing = the first touchdown after a lift-off (or after t0 if the run starts airborne and
+    rising). Options: rtol (1e-8), atol (1e-8), max_step [s] (inf).
+    """
+    p = setup.params()
+    coef = setup.bed
+    rtol = float(setup.options.get("rtol", 1e-8))
+    atol = float(setup.options.get("atol", 1e-8))
+    max_step = float(setup.options.get("max_step", math.inf))
+    x = setup.x0.copy()
+    t = setup.t0
+    ankle = model.point_position(p, x[:9], "ankle")
+    contact = bool(ankle[1] < coef.surface_y)
+    x_td = (setup.touchdown_x if setup.touchdown_x is not None else float(ankle[0])) if contact else None
+    com_vy = model.point_velocity(p, x[:9], x[9:], "com")[1]
+    airborne = (not contact) and com_vy > 0.0   # rising at t0: the next touchdown is the landing
+    stops = sorted({float(b) for b in breaks if setup.t0 < b < setup.t_end} | {float(setup.t_end)})
+    ts, xs, rys = [], [], []
+
+    def reaction(y, xtd):
+        a = model.point_position(p, y[:9], "ankle")
+        va = model.point_velocity(p, y[:9], y[9:], "ankle")
+        # in contact by phase: the ankle height is held just below the rest level at the event instant
+        R, _ = bed_reaction(coef, a[0], min(a[1], np.nextafter(coef.surface_y, -np.inf)), va[0], va[1],
+                            y[5], y[14], xtd)
+        return R
+
+    def sample(sol, ta, tb, include_start):
+        n0 = math.ceil((ta - setup.t0) / SAMPLE_STEP - 1e-9)
+        grid = setup.t0 + SAMPLE_STEP * np.arange(n0, math.floor((tb - setup.t0) / SAMPLE_STEP + 1e-9) + 1)
+        grid = grid[(grid > ta) & (grid < tb)]
+        times = np.concatenate([[ta] if include_start else [], grid, [tb]])
+        ys = sol.sol(times).T
+        ts.append(times)
+        xs.append(ys)
+        rys.append(np.array([reaction(y, x_td)[1] for y in ys]) if contact else np.zeros(times.size))
+
+    first = True
+    failed, message = False, ""
+    while t < setup.t_end - 1e-12:
+        t_stop = next(s for s in stops if s > t + 1e-12)
+        xtd_now = x_td
+
+        def rhs(_t, y, xtd=xtd_now, c=contact):
+            R = reaction(y, xtd) if c else None
+            tau = np.asarray(torque(_t), dtype=float)
+            return np.concatenate([y[9:], model.accelerations(p, y[:9], y[9:], tau, R)])
+
+        def event(_t, y):
+            return _ankle_height(p, y, coef.surface_y)
+
+        event.terminal = True
+        event.direction = 1.0 if contact else -1.0
+
+        def diverged(_t, y):
+            return min(MAX_SPEED - np.hypot(y[9], y[10]), MAX_RATE - np.max(np.abs(y[11:])))
+
+        diverged.terminal = True
+        try:
+            sol = solve_ivp(rhs, (t, t_stop), x, method="RK45", rtol=rtol, atol=atol, max_step=max_step,
+                            events=[event, diverged], dense_output=True)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            failed, message = True, f"direct engine: integration failed at t = {t:.6g} s: {exc}"
+            break
+        if sol.status < 0:
+            failed, message = True, f"direct engine: integration failed at t = {sol.t[-1]:.6g} s: {sol.message}"
+            sample(sol, t, float(sol.t[-1]), first)
+            break
+        if sol.t_events[1].size:
+            t_div = float(sol.t_events[1][0])
+            sample(sol, t, t_div, first)
+            failed = True
+            message = (f"direct engine: state diverged at t = {t_div:.6g} s (hip speed > {MAX_SPEED} m/s or "
+                       f"a segment rate > {MAX_RATE} rad/s)")
+            break
+        if sol.t_events[0].size:
+            t_ev = float(sol.t_events[0][0])
+            sample(sol, t, t_ev, first)
+            first = False
+            t, x = t_ev, sol.y_events[0][0].copy()
+            if contact:                      # lift-off
+                contact, x_td, airborne = False, None, True
+            else:                            # touchdown
+                if airborne:
+                    break                    # the landing: the run ends here
+                contact = True
+                x_td = float(model.point_position(p, x[:9], "ankle")[0])
+            continue
+        sample(sol, t, t_stop, first)
+        first = False
+        t, x = t_stop, sol.y[:, -1].copy()
+    if ts:
+        tt, xx, ry = np.concatenate(ts), np.concatenate(xs), np.concatenate(rys)
+    else:
+        tt, xx, ry = np.array([setup.t0]), setup.x0[None, :], np.zeros(1)
+    return Trajectory(t=tt, q=xx[:, :9], qd=xx[:, 9:], Ry=ry, failed=failed, message=message)
