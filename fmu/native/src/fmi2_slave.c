@@ -1,0 +1,613 @@
+/* fmi2_slave.c: a small, generic FMI 2.0 Co-Simulation layer over one model (slave.h).
+ *
+ * It mirrors the behaviour of the project's pythonfmu slaves (fmu/athlete_fmu.py, fmu/bed_fmu.py):
+ * - setReal of a non-finite input or an illegal parameter stores the value, logs an error naming
+ *   the variable, the value and the time, and returns fmi2OK; the next doStep is discarded;
+ * - exitInitializationMode checks the parameter set as a whole; an impossible set is logged and
+ *   every doStep is then discarded;
+ * - doStep discards (fmi2Discard, logged) a step <= 0, a communication point that does not continue
+ *   the last one, and whatever the model rejects (a diverging state); the state stays at the start
+ *   of the step and fmi2GetRealStatus(fmi2LastSuccessfulTime) tells the time reached;
+ * - get/set/free FMU state copy the whole instance data (values, model state, faults, time).
+ * Calls out of order or with unknown value references return fmi2Error with a log message.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2Functions.h"
+#include "slave.h"
+
+/* Relative slack on "the communication point continues the last one": a master on the grid
+ * t0 + n h and one that adds h each step differ by a few ulp, never by 1e-9 of the time. */
+#define TIME_SLACK 1e-9
+
+enum { MODE_INSTANTIATED, MODE_INIT, MODE_STEP, MODE_TERMINATED };
+
+/* Everything an FMU state holds: copied whole by fmi2GetFMUstate / fmi2SetFMUstate. */
+typedef struct {
+    int mode;
+    int initialized;       /* exitInitializationMode has run */
+    int dirty;             /* the outputs must be recomputed before they are read */
+    int has_fault;         /* the parameter set was impossible at initialization */
+    double t0;             /* [s] start time (setupExperiment) */
+    double time;           /* [s] communication point the next doStep must start at */
+    double v[SLAVE_MAX_VARS];
+    signed char bad[SLAVE_MAX_VARS];  /* 1: set to a non-finite or illegal value */
+    char fault[SLAVE_MSG_LEN];
+    union { double align; unsigned char bytes[SLAVE_MAX_X_BYTES]; } x;
+} Data;
+
+typedef struct {
+    fmi2CallbackFunctions cb;
+    char *name;
+    int logging_on;
+    Data d;
+} Instance;
+
+#define SERIAL_MAGIC "somersault-native-fmu-state-1"
+
+/* ---------------------------------------------------------------- helpers */
+
+void slave_format_double(char *buf, size_t len, double value)
+{
+    if (isnan(value)) { snprintf(buf, len, "nan"); return; }
+    if (isinf(value)) { snprintf(buf, len, value > 0 ? "inf" : "-inf"); return; }
+    for (int p = 1; p <= 17; p++) {
+        snprintf(buf, len, "%.*g", p, value);
+        if (strtod(buf, NULL) == value) break;
+    }
+    if (!strpbrk(buf, ".e")) {  /* "1" -> "1.0" as Python prints a float */
+        size_t n = strlen(buf);
+        if (n + 2 < len) { buf[n] = '.'; buf[n + 1] = '0'; buf[n + 2] = '\0'; }
+    }
+}
+
+static const char *category_of(fmi2Status status)
+{
+    switch (status) {
+    case fmi2Warning: return "logStatusWarning";
+    case fmi2Discard: return "logStatusDiscard";
+    case fmi2Error: return "logStatusError";
+    case fmi2Fatal: return "logStatusFatal";
+    default: return "logAll";
+    }
+}
+
+/* Log a message through the callback; OK-status messages only when logging is on. */
+static void logf_(const Instance *inst, fmi2Status status, const char *fmt, ...)
+{
+    char msg[SLAVE_MSG_LEN], safe[2 * SLAVE_MSG_LEN];
+    va_list ap;
+    size_t j = 0;
+    if (!inst || !inst->cb.logger) return;
+    if (status == fmi2OK && !inst->logging_on) return;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    /* The logger takes a printf format: double every '%' so the text arrives as written. */
+    for (size_t i = 0; msg[i] && j + 2 < sizeof safe; i++) {
+        safe[j++] = msg[i];
+        if (msg[i] == '%') safe[j++] = '%';
+    }
+    safe[j] = '\0';
+    inst->cb.logger(inst->cb.componentEnvironment, inst->name, status, category_of(status), safe);
+}
+
+static void *alloc_(const Instance *inst, size_t n)
+{
+    if (inst->cb.allocateMemory) return inst->cb.allocateMemory(1, n);
+    return calloc(1, n);
+}
+
+static void free_(const Instance *inst, void *p)
+{
+    if (!p) return;
+    if (inst->cb.freeMemory) inst->cb.freeMemory(p);
+    else free(p);
+}
+
+static void reset_data(Data *d)
+{
+    memset(d, 0, sizeof *d);
+    d->mode = MODE_INSTANTIATED;
+    for (int i = 0; i < MODEL.n_vars; i++) d->v[i] = MODEL.start[i];
+    d->dirty = 1;
+}
+
+/* Bring the outputs up to date: before initialization from the *_start values. */
+static void refresh(Data *d)
+{
+    if (!d->dirty) return;
+    if (!d->initialized) MODEL.initialize(d->v, d->x.bytes);
+    MODEL.outputs(d->v, d->x.bytes);
+    d->dirty = 0;
+}
+
+static int check_vr(const Instance *inst, const char *func, fmi2ValueReference vr, int type)
+{
+    if (vr >= (fmi2ValueReference)MODEL.n_vars) {
+        logf_(inst, fmi2Error, "%s: %s: value reference %u is unknown (0 .. %d)", MODEL.identifier,
+              func, (unsigned)vr, MODEL.n_vars - 1);
+        return 0;
+    }
+    if (MODEL.types[vr] != type) {
+        logf_(inst, fmi2Error, "%s: %s: %s (value reference %u) is a %s", MODEL.identifier, func,
+              MODEL.names[vr], (unsigned)vr, MODEL.types[vr] == VT_REAL ? "Real" : "Boolean");
+        return 0;
+    }
+    return 1;
+}
+
+/* ---------------------------------------------------------------- creation and life cycle */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[])
+{
+    Instance *inst = (Instance *)c;
+    (void)nCategories;
+    (void)categories;
+    if (!inst) return fmi2Error;
+    inst->logging_on = loggingOn ? 1 : 0;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    Instance tmp, *inst;
+    (void)fmuResourceLocation;
+    (void)visible;
+    memset(&tmp, 0, sizeof tmp);
+    if (functions) tmp.cb = *functions;
+    tmp.name = (char *)(instanceName ? instanceName : MODEL.identifier);
+    if (MODEL.n_vars > SLAVE_MAX_VARS || MODEL.x_bytes > SLAVE_MAX_X_BYTES) {
+        logf_(&tmp, fmi2Fatal, "%s: built with too small SLAVE_MAX_VARS or SLAVE_MAX_X_BYTES",
+              MODEL.identifier);
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        logf_(&tmp, fmi2Error, "%s: fmi2Instantiate: this FMU supports Co-Simulation only",
+              MODEL.identifier);
+        return NULL;
+    }
+    if (!fmuGUID || strcmp(fmuGUID, MODEL.guid) != 0) {
+        logf_(&tmp, fmi2Error, "%s: fmi2Instantiate: expected GUID %s but was %s", MODEL.identifier,
+              MODEL.guid, fmuGUID ? fmuGUID : "(null)");
+        return NULL;
+    }
+    inst = (Instance *)alloc_(&tmp, sizeof *inst);
+    if (!inst) return NULL;
+    memset(inst, 0, sizeof *inst);
+    inst->cb = tmp.cb;
+    inst->logging_on = loggingOn ? 1 : 0;
+    inst->name = (char *)alloc_(&tmp, strlen(tmp.name) + 1);
+    if (!inst->name) { free_(&tmp, inst); return NULL; }
+    strcpy(inst->name, tmp.name);
+    reset_data(&inst->d);
+    return inst;
+}
+
+void fmi2FreeInstance(fmi2Component c)
+{
+    Instance *inst = (Instance *)c;
+    fmi2CallbackFunctions cb;
+    if (!inst) return;
+    cb = inst->cb;
+    if (cb.freeMemory) { cb.freeMemory(inst->name); cb.freeMemory(inst); }
+    else { free(inst->name); free(inst); }
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    Instance *inst = (Instance *)c;
+    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
+    if (!inst) return fmi2Error;
+    if (inst->d.mode != MODE_INSTANTIATED) {
+        logf_(inst, fmi2Error, "%s: fmi2SetupExperiment must come before initialization", MODEL.identifier);
+        return fmi2Error;
+    }
+    if (!isfinite(startTime)) {
+        logf_(inst, fmi2Error, "%s: fmi2SetupExperiment: startTime = %g s is not finite",
+              MODEL.identifier, startTime);
+        return fmi2Error;
+    }
+    inst->d.t0 = startTime;
+    inst->d.time = startTime;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    Instance *inst = (Instance *)c;
+    if (!inst) return fmi2Error;
+    if (inst->d.mode != MODE_INSTANTIATED) {
+        logf_(inst, fmi2Error, "%s: fmi2EnterInitializationMode called twice or after initialization",
+              MODEL.identifier);
+        return fmi2Error;
+    }
+    inst->d.mode = MODE_INIT;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c)
+{
+    Instance *inst = (Instance *)c;
+    Data *d;
+    char msg[SLAVE_MSG_LEN - 100], t0[32];
+    if (!inst) return fmi2Error;
+    d = &inst->d;
+    if (d->mode != MODE_INIT) {
+        logf_(inst, fmi2Error, "%s: fmi2ExitInitializationMode without fmi2EnterInitializationMode",
+              MODEL.identifier);
+        return fmi2Error;
+    }
+    d->has_fault = 0;
+    d->fault[0] = '\0';
+    if (MODEL.check_parameters(d->v, msg, sizeof msg)) {
+        slave_format_double(t0, sizeof t0, d->t0);
+        snprintf(d->fault, sizeof d->fault, "%s: impossible parameters at t = %s s: %s",
+                 MODEL.identifier, t0, msg);
+        d->has_fault = 1;
+        logf_(inst, fmi2Error, "%s", d->fault);
+    }
+    MODEL.initialize(d->v, d->x.bytes);
+    d->time = d->t0;
+    d->initialized = 1;
+    d->dirty = 1;
+    d->mode = MODE_STEP;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c)
+{
+    Instance *inst = (Instance *)c;
+    if (!inst) return fmi2Error;
+    inst->d.mode = MODE_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c)
+{
+    Instance *inst = (Instance *)c;
+    if (!inst) return fmi2Error;
+    reset_data(&inst->d);
+    return fmi2OK;
+}
+
+/* ---------------------------------------------------------------- get and set */
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
+{
+    Instance *inst = (Instance *)c;
+    if (!inst) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    if (!vr || !value) return fmi2Error;
+    refresh(&inst->d);
+    for (size_t i = 0; i < nvr; i++) {
+        if (!check_vr(inst, "fmi2GetReal", vr[i], VT_REAL)) return fmi2Error;
+        value[i] = inst->d.v[vr[i]];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
+{
+    Instance *inst = (Instance *)c;
+    if (!inst) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    if (!vr || !value) return fmi2Error;
+    refresh(&inst->d);
+    for (size_t i = 0; i < nvr; i++) {
+        if (!check_vr(inst, "fmi2GetBoolean", vr[i], VT_BOOLEAN)) return fmi2Error;
+        value[i] = inst->d.v[vr[i]] != 0.0 ? fmi2True : fmi2False;
+    }
+    return fmi2OK;
+}
+
+/* Store one value; log a non-finite input or an illegal parameter (the next doStep is discarded). */
+static fmi2Status set_one(Instance *inst, const char *func, fmi2ValueReference vr, double value)
+{
+    Data *d = &inst->d;
+    char problem[SLAVE_MSG_LEN], val[32], t[32];
+    int causality = MODEL.causality[vr];
+    problem[0] = '\0';
+    if (causality == CA_OUTPUT) {
+        logf_(inst, fmi2Error, "%s: %s: %s is an output and cannot be set", MODEL.identifier, func,
+              MODEL.names[vr]);
+        return fmi2Error;
+    }
+    if (d->mode == MODE_TERMINATED) {
+        logf_(inst, fmi2Error, "%s: %s: %s cannot be set after fmi2Terminate", MODEL.identifier, func,
+              MODEL.names[vr]);
+        return fmi2Error;
+    }
+    slave_format_double(val, sizeof val, value);
+    slave_format_double(t, sizeof t, d->time);
+    d->v[vr] = value;
+    d->dirty = 1;
+    if (causality == CA_INPUT) {
+        if (isfinite(value)) {
+            d->bad[vr] = 0;
+        } else {
+            d->bad[vr] = 1;
+            logf_(inst, fmi2Error, "%s: input %s = %s at t = %s s is not finite; the next doStep will "
+                  "be discarded", MODEL.identifier, MODEL.names[vr], val, t);
+        }
+        return fmi2OK;
+    }
+    if (!isfinite(value)) snprintf(problem, sizeof problem, "%s = %s is not finite", MODEL.names[vr], val);
+    else MODEL.parameter_problem((int)vr, value, problem, sizeof problem);
+    if (!MODEL.tunable[vr] && d->initialized)
+        snprintf(problem, sizeof problem, "%s = %s is fixed and cannot change after initialization",
+                 MODEL.names[vr], val);
+    if (problem[0] == '\0') {
+        d->bad[vr] = 0;
+    } else {
+        d->bad[vr] = 1;
+        logf_(inst, fmi2Error, "%s: parameter %s (set at t = %s s); the next doStep will be discarded",
+              MODEL.identifier, problem, t);
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
+{
+    Instance *inst = (Instance *)c;
+    fmi2Status status = fmi2OK, s;
+    if (!inst) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    if (!vr || !value) return fmi2Error;
+    for (size_t i = 0; i < nvr; i++) {
+        if (!check_vr(inst, "fmi2SetReal", vr[i], VT_REAL)) return fmi2Error;
+        s = set_one(inst, "fmi2SetReal", vr[i], value[i]);
+        if (s > status) status = s;
+    }
+    return status;
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
+{
+    Instance *inst = (Instance *)c;
+    fmi2Status status = fmi2OK, s;
+    if (!inst) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    if (!vr || !value) return fmi2Error;
+    for (size_t i = 0; i < nvr; i++) {
+        if (!check_vr(inst, "fmi2SetBoolean", vr[i], VT_BOOLEAN)) return fmi2Error;
+        s = set_one(inst, "fmi2SetBoolean", vr[i], value[i] ? 1.0 : 0.0);
+        if (s > status) status = s;
+    }
+    return status;
+}
+
+static fmi2Status no_such_type(fmi2Component c, const char *func, size_t nvr)
+{
+    if (nvr == 0) return fmi2OK;
+    logf_((Instance *)c, fmi2Error, "%s: %s: this FMU has no variables of this type", MODEL.identifier, func);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+{ (void)vr; (void)value; return no_such_type(c, "fmi2GetInteger", nvr); }
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
+{ (void)vr; (void)value; return no_such_type(c, "fmi2GetString", nvr); }
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
+{ (void)vr; (void)value; return no_such_type(c, "fmi2SetInteger", nvr); }
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
+{ (void)vr; (void)value; return no_such_type(c, "fmi2SetString", nvr); }
+
+/* ---------------------------------------------------------------- stepping */
+
+static fmi2Status discard(Instance *inst, const char *msg)
+{
+    logf_(inst, fmi2Discard, "%s", msg);
+    return fmi2Discard;
+}
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    Instance *inst = (Instance *)c;
+    Data *d;
+    char msg[2 * SLAVE_MSG_LEN], model_msg[SLAVE_MSG_LEN], t[32], h[32], a[32];
+    double tc = currentCommunicationPoint, hs = communicationStepSize;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!inst) return fmi2Error;
+    d = &inst->d;
+    if (d->mode != MODE_STEP) {
+        logf_(inst, fmi2Error, "%s: fmi2DoStep is allowed only after fmi2ExitInitializationMode "
+              "and before fmi2Terminate", MODEL.identifier);
+        return fmi2Error;
+    }
+    slave_format_double(t, sizeof t, tc);
+    slave_format_double(h, sizeof h, hs);
+    if (d->has_fault) return discard(inst, d->fault);
+    for (int i = 0; i < MODEL.n_vars; i++) {
+        if (!d->bad[i]) continue;
+        slave_format_double(a, sizeof a, d->v[i]);
+        snprintf(msg, sizeof msg, "%s: %s %s = %s at t = %s s is not allowed (%s)", MODEL.identifier,
+                 MODEL.causality[i] == CA_INPUT ? "input" : "parameter", MODEL.names[i], a, t, MODEL.legal);
+        return discard(inst, msg);
+    }
+    if (!(isfinite(hs) && hs > 0.0)) {
+        snprintf(msg, sizeof msg, "%s: communicationStepSize = %s s at t = %s s must be > 0",
+                 MODEL.identifier, h, t);
+        return discard(inst, msg);
+    }
+    if (!(fabs(tc - d->time) <= TIME_SLACK * fmax(1.0, fabs(d->time)))) {
+        slave_format_double(a, sizeof a, d->time);
+        snprintf(msg, sizeof msg, "%s: expected currentCommunicationPoint = %s s but was %s s "
+                 "(a step must continue the last one)", MODEL.identifier, a, t);
+        return discard(inst, msg);
+    }
+    if (MODEL.do_step(d->v, d->x.bytes, tc, hs, model_msg, sizeof model_msg)) {
+        snprintf(msg, sizeof msg, "%s: %s (step from t = %s s, h = %s s; state kept at t = %s s)",
+                 MODEL.identifier, model_msg, t, h, t);
+        return discard(inst, msg);
+    }
+    d->time = tc + hs;
+    d->dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c)
+{
+    logf_((Instance *)c, fmi2Error, "%s: fmi2CancelStep: doStep never returns fmi2Pending", MODEL.identifier);
+    return fmi2Error;
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[])
+{
+    (void)vr; (void)order; (void)value;
+    if (nvr == 0) return fmi2OK;
+    logf_((Instance *)c, fmi2Error, "%s: input derivatives are not supported (canInterpolateInputs = false)",
+          MODEL.identifier);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[])
+{
+    (void)vr; (void)order; (void)value;
+    if (nvr == 0) return fmi2OK;
+    logf_((Instance *)c, fmi2Error, "%s: output derivatives are not supported (maxOutputDerivativeOrder = 0)",
+          MODEL.identifier);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
+                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown; (void)dvUnknown;
+    logf_((Instance *)c, fmi2Error, "%s: directional derivatives are not provided", MODEL.identifier);
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
+{
+    (void)c; (void)s; (void)value;
+    return fmi2Discard;  /* no asynchronous steps: nothing to report */
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
+{
+    Instance *inst = (Instance *)c;
+    if (!inst || !value) return fmi2Error;
+    if (s == fmi2LastSuccessfulTime) { *value = inst->d.time; return fmi2OK; }
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
+{
+    (void)c; (void)s; (void)value;
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    Instance *inst = (Instance *)c;
+    if (!inst || !value) return fmi2Error;
+    if (s == fmi2Terminated) { *value = fmi2False; return fmi2OK; }
+    return fmi2Discard;
+}
+
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
+{
+    (void)c; (void)s; (void)value;
+    return fmi2Discard;
+}
+
+/* ---------------------------------------------------------------- FMU state */
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    Instance *inst = (Instance *)c;
+    Data *copy;
+    if (!inst || !FMUstate) return fmi2Error;
+    copy = (Data *)*FMUstate;
+    if (!copy) {
+        copy = (Data *)alloc_(inst, sizeof *copy);
+        if (!copy) {
+            logf_(inst, fmi2Error, "%s: fmi2GetFMUstate: out of memory", MODEL.identifier);
+            return fmi2Error;
+        }
+    }
+    *copy = inst->d;
+    *FMUstate = copy;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
+{
+    Instance *inst = (Instance *)c;
+    if (!inst || !FMUstate) {
+        logf_(inst, fmi2Error, "%s: fmi2SetFMUstate: no state given", MODEL.identifier);
+        return fmi2Error;
+    }
+    inst->d = *(const Data *)FMUstate;
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    Instance *inst = (Instance *)c;
+    if (!inst || !FMUstate) return fmi2Error;
+    free_(inst, *FMUstate);
+    *FMUstate = NULL;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
+{
+    (void)c; (void)FMUstate;
+    if (!size) return fmi2Error;
+    *size = sizeof SERIAL_MAGIC + sizeof(Data);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
+{
+    Instance *inst = (Instance *)c;
+    if (!inst || !FMUstate || !serializedState) return fmi2Error;
+    if (size < sizeof SERIAL_MAGIC + sizeof(Data)) {
+        logf_(inst, fmi2Error, "%s: fmi2SerializeFMUstate: buffer of %zu bytes, need %zu",
+              MODEL.identifier, size, sizeof SERIAL_MAGIC + sizeof(Data));
+        return fmi2Error;
+    }
+    memcpy(serializedState, SERIAL_MAGIC, sizeof SERIAL_MAGIC);
+    memcpy(serializedState + sizeof SERIAL_MAGIC, FMUstate, sizeof(Data));
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate *FMUstate)
+{
+    Instance *inst = (Instance *)c;
+    Data *copy;
+    if (!inst || !serializedState || !FMUstate) return fmi2Error;
+    if (size != sizeof SERIAL_MAGIC + sizeof(Data)
+        || memcmp(serializedState, SERIAL_MAGIC, sizeof SERIAL_MAGIC) != 0) {
+        logf_(inst, fmi2Error, "%s: fmi2DeSerializeFMUstate: not a serialized state of this FMU "
+              "(%zu bytes, expected %zu with the header '%s')", MODEL.identifier, size,
+              sizeof SERIAL_MAGIC + sizeof(Data), SERIAL_MAGIC);
+        return fmi2Error;
+    }
+    copy = (Data *)*FMUstate;
+    if (!copy) copy = (Data *)alloc_(inst, sizeof *copy);
+    if (!copy) return fmi2Error;
+    memcpy(copy, serializedState + sizeof SERIAL_MAGIC, sizeof(Data));
+    *FMUstate = copy;
+    return fmi2OK;
+}
+
+/* ---------------------------------------------------------------- Model Exchange: not provided */
