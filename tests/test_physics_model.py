@@ -152,6 +152,41 @@ def test_joint_distribution_and_uncontrolled_directions():
     np.testing.assert_allclose(model.joint_forces(tau), tau @ expected.T, rtol=0, atol=1e-12)
 
 
+def appendix_b_velocity_forces(body, q, qd):
+    """d of (B.2a) written from the lumped terms, with the printed misprints corrected.
+
+    Corrections (each confirmed by the Christoffel test below): d_y sums cos, not sin; the head
+    terms of d_x and d_y carry the same sign as the others; the trunk row has m5' ls (printed
+    'm4 ls') and the upper-arm row m5' ls (printed 'm6 ls'); the lost minus signs are restored.
+    """
+    v = body.value
+    ls, l1 = v("trunk", "shoulder"), v("trunk", "neck")
+    l2, l3, l5 = v("thigh", "length"), v("shank", "length"), v("upper_arm", "length")
+    mp = lumped_mu(body)
+    _, _, mp3, mp4, mp5, mp6, mp7 = mp
+    _, _, p1, p2, p3, p4, p5, p6, p7 = q
+    w1, w2, w3, w4, w5, w6, w7 = np.asarray(qd[2:]) ** 2     # squared rates
+    sin, cos = math.sin, math.cos
+    return np.array([
+        -sum(mp[i] * qd[2 + i] ** 2 * sin(q[2 + i]) for i in range(7)),
+        sum(mp[i] * qd[2 + i] ** 2 * cos(q[2 + i]) for i in range(7)),
+        -mp5 * ls * w5 * sin(p5 - p1) - mp6 * ls * w6 * sin(p6 - p1) - mp7 * l1 * w7 * sin(p7 - p1),
+        -mp3 * l2 * w3 * sin(p3 - p2) - mp4 * l2 * w4 * sin(p4 - p2),
+        mp3 * l2 * w2 * sin(p3 - p2) - mp4 * l3 * w4 * sin(p4 - p3),
+        mp4 * l2 * w2 * sin(p4 - p2) + mp4 * l3 * w3 * sin(p4 - p3),
+        mp5 * ls * w1 * sin(p5 - p1) - mp6 * l5 * w6 * sin(p6 - p5),
+        mp6 * ls * w1 * sin(p6 - p1) + mp6 * l5 * w5 * sin(p6 - p5),
+        mp7 * l1 * w1 * sin(p7 - p1),
+    ])
+
+
+@pytest.mark.parametrize("i", range(6))
+def test_velocity_forces_equal_corrected_appendix_b(body, p, i):
+    q, qd = random_states(150 + i, 1)
+    # Same terms summed in another order (and sin(a - b) expanded in model.py): rounding only.
+    assert rel_err(model.velocity_forces(p, q[0], qd[0]), appendix_b_velocity_forces(body, q[0], qd[0])) < 1e-12
+
+
 # --- d from the Christoffel symbols of M ------------------------------------------------------------
 
 def christoffel_d(p, q, qd, h=1e-5):
