@@ -362,7 +362,11 @@ def accelerations(p, q, qd, tau=None, reaction=None):
         cT = np.broadcast_to(c, shape + (7,)).reshape(n, 7).T.copy()     # (7, n)
         sT = np.broadcast_to(s, shape + (7,)).reshape(n, 7).T.copy()
         A = p._Kr[:, :, None] * (cT[:, None] * cT[None, :] + sT[:, None] * sT[None, :])
-        phidd = _cholesky_solve(A, b.reshape(n, 7).T.copy()).T.reshape(shape + (7,))
+        with np.errstate(invalid="ignore"):     # a non-positive pivot gives NaN, handled below
+            phidd = _cholesky_solve(A, b.reshape(n, 7).T.copy()).T.reshape(shape + (7,))
+        if not np.isfinite(phidd).all():       # not positive definite: let LAPACK solve or raise
+            A = np.moveaxis(A, -1, 0).reshape(shape + (7, 7))
+            phidd = np.linalg.solve(A, b[..., None])[..., 0]
     else:
         A = p._Kr * (c[..., :, None] * c[..., None, :] + s[..., :, None] * s[..., None, :])
         A = np.broadcast_to(A, shape + (7, 7))
