@@ -456,3 +456,22 @@ def test_every_shipped_body_gives_a_valid_model():
         pb = model.params_from_body(load_body(path))
         q, _ = random_states(900, 20)
         assert np.linalg.eigvalsh(model.mass_matrix(pb, q)).min() > 0, path
+
+
+def test_replacing_g_updates_the_model(p):
+    import dataclasses
+    p0 = dataclasses.replace(p, g=0.0)
+    np.testing.assert_array_equal(model.accelerations(p0, GOOD_Q, np.zeros(9)), np.zeros(9))
+    # With g, a body at rest in flight has its centre of mass falling at g: m y_com'' = -m g.
+    qdd = model.accelerations(p, GOOD_Q, np.zeros(9))
+    com_acc = model.point_jacobian(p, GOOD_Q, "com") @ qdd     # no velocity terms at rest
+    np.testing.assert_allclose(com_acc, [0.0, -G], atol=1e-12)
+
+
+def test_symbolic_imports_sympy_lazily():
+    import subprocess
+    import sys
+    code = ("import sys, somersault_physics.symbolic, somersault_physics.integrate, somersault_physics.bed, "
+            "somersault_physics.interface; print('sympy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
