@@ -317,7 +317,7 @@ def zero_torque(t):
 
 
 def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), progress=None):
-    """Co-simulate from t0 to t1 [s] (t1 - t0 rounded to the grid).
+    """Co-simulate from t0 to t1 [s] (the last communication point is the first grid point >= t1).
 
     torque(t) -> (6,) feedforward joint torques [N m]; feedback : Feedback or None.
     progress(t) is called now and then with the current time [s]. Returns a Result whose data has
@@ -325,7 +325,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     over the step that starts there (the last row repeats the step before it).
     """
     h_fine, k = coupling.ticks
-    n_ticks = int(round((t1 - t0) / h_fine))
+    n_ticks = int(math.ceil((t1 - t0) / h_fine - 1e-6))  # the result covers t1
     if n_ticks < 1:
         raise ValueError(f"t1 = {t1!r} s must be at least one step after t0 = {t0!r} s")
     surface_y = float(system.bed_parameters.get("surface_y", 0.0))

@@ -127,3 +127,151 @@ def coupling_error(q_a, q_b):
     """Largest hip position difference [m] and largest angle difference [rad] between two runs (n, 9)."""
     e = np.abs(np.asarray(q_a, dtype=float) - np.asarray(q_b, dtype=float))
     return float(np.max(np.hypot(e[:, 0], e[:, 1]))), float(np.max(e[:, 2:]))
+
+
+# --- the runs: open loop per phase, closed loop over the whole jump ------------------------------
+
+def joint_inertias(p):
+    """Inertia [kg m^2] of each joint's distal segment about the joint with its distal chain (6,):
+    the diagonal of K for the thigh, shank, foot, upper arm, forearm and head angles."""
+    return np.array([p.K[1, 1], p.K[2, 2], p.K[3, 3], p.K[4, 4], p.K[5, 5], p.K[6, 6]])
+
+
+def gains(p, omega, zeta=1.0):
+    """Joint stiffness kp = I omega^2 [N m/rad] and damping kd = 2 zeta I omega [N m s/rad] (6,) for
+    one natural frequency omega [rad/s] of every joint's distal chain (I = joint_inertias)."""
+    inertia = joint_inertias(p)
+    return inertia * omega ** 2, 2.0 * zeta * inertia * omega
+
+
+@dataclass
+class Case:
+    """A prepared recording: inverse dynamics, the torque mapping and the system to simulate.
+
+    inv : harness.inverse.InverseDynamics; torque(t) -> (6,) [N m]; system : master.System (its
+    start state is replaced per run); times : recording sample times inside the jump [s].
+    """
+
+    inv: object
+    torque: object
+    system: object
+    times: np.ndarray
+    grid_hz: float
+
+    @property
+    def p(self):
+        return self.inv.params
+
+    @property
+    def phases(self):
+        return self.inv.phases
+
+    def start(self, t):
+        """Smoothed state x = [q, q'] (18,) at time t [s]."""
+        q, qd = self.inv.state(t)
+        return np.concatenate([q, qd])
+
+    def reference(self, t):
+        """Smoothed q (9,), q' (9,) at time t [s] (the feedback's reference motion)."""
+        return self.inv.state(t)
+
+    def q_ref(self, t):
+        """Smoothed q (n, 9) at times t (n,) [s]."""
+        return self.inv.fit(np.asarray(t, dtype=float), 0)
+
+
+def sample(result, times):
+    """Simulated q (m, 9) at `times` [s]: Hermite between communication points; NaN beyond the end
+    of a partial result."""
+    from .master import hermite
+    times = np.asarray(times, dtype=float)
+    q = np.full((times.size, 9), np.nan)
+    d = result.data
+    if d.size < 2:
+        return q
+    ok = times <= d["time"][-1] + 1e-9
+    if np.any(ok):
+        q[ok] = hermite(d, np.minimum(times[ok], d["time"][-1]))[0]
+    return q
+
+
+def _phase_times(case, a, b):
+    t = case.times
+    return t[(t >= a - 1e-9) & (t <= b + 1e-9)]
+
+
+def open_loop(case, coupling, progress=None):
+    """Each phase from the smoothed state at its start, feedforward torques only (the paper's test).
+
+    Returns {"support": comparison, "flight": comparison, "runs": {phase: master.Result}}
+    (support checked with SUPPORT, flight with FLIGHT tolerances).
+    """
+    from . import master
+    ph = case.phases
+    out = {"runs": {}}
+    for name, (a, b), tol in (("support", (ph.touchdown, ph.takeoff), SUPPORT),
+                              ("flight", (ph.takeoff, ph.landing), FLIGHT)):
+        res = master.run(case.system.with_start(case.start(a)), a, b, case.torque, coupling=coupling,
+                         progress=progress)
+        t = _phase_times(case, a, b)
+        t = np.unique(np.concatenate([[a], t, [b]]))
+        c = compare(t, sample(res, t), case.q_ref(t), a, b, tol, name=f"open-loop {name}")
+        if res.partial:
+            c["partial"] = res.failure
+        out[name] = c
+        out["runs"][name] = res
+    return out
+
+
+def closed_loop(case, omega, coupling, t_end=None, zeta=1.0, progress=None):
+    """One run from the touchdown (to t_end, default the landing) with joint stiffness and damping
+    of natural frequency omega [rad/s] around the smoothed motion. Returns (comparison, Result, Feedback)."""
+    from . import master
+    ph = case.phases
+    a, b = ph.touchdown, ph.landing if t_end is None else t_end
+    kp, kd = gains(case.p, omega, zeta)
+    fb = master.Feedback(kp=kp, kd=kd, reference=case.reference)
+    res = master.run(case.system.with_start(case.start(a)), a, b, case.torque, feedback=fb,
+                     coupling=coupling, progress=progress)
+    t = np.unique(np.concatenate([[a], _phase_times(case, a, b), [b]]))
+    tol = SUPPORT if t_end is not None else CLOSED_LOOP
+    c = compare(t, sample(res, t), case.q_ref(t), a, b, tol,
+                name="closed-loop support" if t_end is not None else "closed-loop jump")
+    d = res.data
+    sel = (d["time"] >= a - 1e-9) & (d["time"] < b - 1e-9)
+    fbt = np.stack([d[n][sel] for n in master.FB], -1)
+    ff = np.stack([d[n][sel] for n in master.TAU], -1) - fbt
+    c["omega"] = float(omega)
+    c["zeta"] = float(zeta)
+    c["kp"] = dict(zip(master.JOINTS, kp.round(3).tolist()))
+    c["kd"] = dict(zip(master.JOINTS, kd.round(4).tolist()))
+    c["feedback_rms_ratio"] = torque_rms_ratio(fbt, ff)
+    if res.partial:
+        c["partial"] = res.failure
+    return c, res, fb
+
+
+def smallest_gain(case, coupling, lo=1.0, hi=400.0, rel=0.05, progress=None):
+    """Smallest natural frequency omega [rad/s] (bisection in log omega to `rel`) whose closed loop
+    keeps the support phase within the SUPPORT tolerance; returns (omega or None, trials list)."""
+    trials = []
+
+    def holds(omega):
+        c = closed_loop(case, omega, coupling, t_end=case.phases.takeoff)[0]
+        trials.append({"omega": float(omega), "verdict": c["verdict"], "max_hip_mm": c["coordinates"]["hip"]["max"],
+                       "max_angle_deg": max(c["coordinates"][n]["max"] for n in COORDINATES[2:])})
+        if progress is not None:
+            progress(f"gain search: omega = {omega:.3g} rad/s -> {c['verdict']}")
+        return c["verdict"] == REPLICATED
+
+    if not holds(hi):
+        return None, trials
+    if holds(lo):
+        return lo, trials
+    while hi / lo > 1.0 + rel:
+        mid = math.sqrt(lo * hi)
+        if holds(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi, trials
