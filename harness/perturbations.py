@@ -286,12 +286,17 @@ def label(spec):
 # ---------------------------------------------------------------------------------------------
 # Applying a spec.
 
+def _window_end(window):
+    """start + duration [s], rounded like the spec's numbers (0.2 + 0.1 is 0.3, not 0.30000000000000004)."""
+    return float(f"{window['start'] + window['duration']:.{_SIG_DIGITS}g}")
+
+
 def breakpoints(spec):
     """Times [s] where the perturbed torque jumps (switch-off window ends), sorted, no repeats."""
     norm = normalize(spec)
     times = set()
     for w in norm.get("off", {}).values():
-        times.update((w["start"], w["start"] + w["duration"]))
+        times.update((w["start"], _window_end(w)))
     return tuple(sorted(times))
 
 
@@ -331,6 +336,6 @@ def perturb(base, spec, domain=None):
         for j, name in enumerate(JOINTS):
             if name in norm["off"]:
                 w = norm["off"][name]
-                starts[j], stops[j] = w["start"], w["start"] + w["duration"]
+                starts[j], stops[j] = w["start"], _window_end(w)
         f = SwitchedOff(f, tuple(starts), tuple(stops))
     return f

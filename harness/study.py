@@ -154,6 +154,23 @@ def parse_study(data, source="study"):
                  direct=dict(data.get("direct") or {}), source=str(source))
 
 
+def _yaml_load(text):
+    """yaml.safe_load, except that only true/false are booleans: YAML 1.1 would read the key `off`
+    (a switched-off joint) as False, and on/yes/no likewise."""
+    import re
+
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.yaml_implicit_resolvers = {k: [(tag, rx) for tag, rx in v if tag != "tag:yaml.org,2002:bool"]
+                                      for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+    Loader.add_implicit_resolver("tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
+                                 list("tTfF"))
+    return yaml.load(text, Loader=Loader)  # noqa: S506 - a SafeLoader subclass
+
+
 def load_study(path):
     """Read a study file (.yaml, .yml or .json)."""
     path = Path(path)
@@ -165,8 +182,7 @@ def load_study(path):
         if path.suffix.lower() == ".json":
             data = json.loads(text)
         else:
-            import yaml
-            data = yaml.safe_load(text)
+            data = _yaml_load(text)
     except Exception as exc:  # noqa: BLE001 - yaml and json raise different types
         raise ValueError(f"{path}: not valid {'JSON' if path.suffix.lower() == '.json' else 'YAML'}: {exc}") from None
     return parse_study(data, str(path))
