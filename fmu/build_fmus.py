@@ -3,7 +3,8 @@
     .venv/bin/python fmu/build_fmus.py --out build
 
 Each FMU bundles the whole somersault_physics package (identically, as a pythonfmu project file)
-beside its slave module (athlete_fmu / bed_fmu, names that do not collide in one interpreter).
+beside its entry and slave modules (athlete_fmu + athlete_slave / bed_fmu + bed_slave: names that
+do not collide in one interpreter).
 pythonfmu writes no units, no output dependencies and no InitialUnknowns, so the modelDescription
 is post-processed inside the zip: units with UnitDefinitions, ModelStructure with Outputs and
 InitialUnknowns and their dependencies, generationTool. Exit 0 when fmpy.validate_fmu finds no
@@ -25,8 +26,9 @@ if str(HERE) not in sys.path:  # run as a script: make somersault_physics and th
 from somersault_physics import __version__, interface  # noqa: E402
 from somersault_physics.model import COORDINATES, RATES  # noqa: E402
 
-SLAVES = (("Athlete", HERE / "athlete_fmu.py", interface.ATHLETE),
-          ("Bed", HERE / "bed_fmu.py", interface.BED))
+# (model, entry module, slave implementation module, variable table); module names differ per FMU.
+SLAVES = (("Athlete", HERE / "athlete_fmu.py", HERE / "athlete_slave.py", interface.ATHLETE),
+          ("Bed", HERE / "bed_fmu.py", HERE / "bed_slave.py", interface.BED))
 
 # SI base-unit exponents of every unit in interface.py (FMI 2.0 BaseUnit attributes; rad counted).
 UNITS = {
@@ -115,6 +117,8 @@ def complete_model_description(xml_bytes, model_name, table):
             if unit not in UNITS:
                 raise RuntimeError(f"{model_name}: {name} has unit {unit!r} without a UnitDefinition")
             real.set("unit", unit)
+            if start is not None:  # shortest repr round-trips exactly; pythonfmu writes %.16g
+                real.set("start", repr(float(start)))
             if unit not in used:
                 used.append(unit)
 
@@ -156,7 +160,7 @@ def rewrite_zip(src, dest, replace):
     tmp.replace(dest)
 
 
-def build_one(model_name, script, table, out_dir):
+def build_one(model_name, script, implementation, table, out_dir):
     """Build out_dir/<model_name>.fmu from the slave script; returns its path."""
     from pythonfmu.builder import FmuBuilder
 
@@ -164,7 +168,7 @@ def build_one(model_name, script, table, out_dir):
         tmp = Path(tmp)
         package = tmp / "somersault_physics"  # a clean copy: sources only, no caches
         shutil.copytree(PACKAGE, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        raw = FmuBuilder.build_FMU(script, dest=tmp / f"{model_name}.fmu", project_files=[package],
+        raw = FmuBuilder.build_FMU(script, dest=tmp / f"{model_name}.fmu", project_files=[package, implementation],
                                    canGetAndSetFMUstate=True, canInterpolateInputs=False)
         with zipfile.ZipFile(raw) as z:
             xml = z.read("modelDescription.xml")
@@ -182,9 +186,9 @@ def main(argv=None):
 
     args.out.mkdir(parents=True, exist_ok=True)
     failed = False
-    for model_name, script, table in SLAVES:
+    for model_name, script, implementation, table in SLAVES:
         try:
-            path = build_one(model_name, script, table, args.out)
+            path = build_one(model_name, script, implementation, table, args.out)
         except Exception as exc:
             print(f"build_fmus: {model_name}.fmu: build failed: {type(exc).__name__}: {exc}", file=sys.stderr)
             failed = True

@@ -1,0 +1,219 @@
+"""The Athlete.fmu slave implementation: the 9-DOF trampolinist, integrated with fixed-step RK4 sub-steps.
+
+Thin wrapper over somersault_physics: variables come from interface.ATHLETE (registration order =
+value reference), the state x = [q, q'] (18,) [m, rad, m/s, rad/s] is advanced over each doStep by
+integrate.rk4_interval with the inputs (joint torques [N m], bed reaction [N, N, N m]) held, in
+ceil(h / rk4_substep) equal sub-steps. Faults never raise out of the slave (pythonfmu turns an
+exception into fmi2Fatal and drops the instance): they are logged with the variable, the value
+and the time, and doStep returns False (fmi2Discard) leaving the state at the start of the step.
+"""
+
+import math
+
+import numpy as np
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.fmi2slave import Fmi2Slave
+from pythonfmu.variables import Real
+
+from somersault_physics import __version__, integrate, interface, model
+from somersault_physics.body import Body
+
+TUNABLE = ("rk4_substep", "max_speed", "max_rate")  # may change between steps; the body may not
+# Relative slack on "the communication point continues the last one": a master on the grid
+# t0 + n h and one that adds h each step differ by a few ulp, never by 1e-9 of the time.
+TIME_SLACK = 1e-9
+
+
+class AthleteSlave(Fmi2Slave):
+
+    author = "somersault-fmu"
+    description = ("Planar 7-segment trampolinist (Blajer & Czaplicki 2001), 9 coordinates, "
+                   "joint torques and bed reaction in; fixed-step RK4 sub-steps per doStep")
+    version = __version__
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._params = [e[0] for e in interface.ATHLETE if e[1] == "parameter"]
+        self._inputs = [e[0] for e in interface.ATHLETE if e[1] == "input"]
+        self._bad = {}           # variable name -> non-finite or illegal value it was set to
+        self._fault = None       # message of a parameter fault found at initialization
+        self._t0 = 0.0
+        self._time = 0.0         # [s] communication point the next doStep must start at
+        self._p = None           # model.Params of the current body
+        self._x = np.zeros(18)
+        self._dirty = True       # parameters changed since the outputs were computed
+        self._initialized = False
+        for name, causality, unit, desc, start in interface.ATHLETE:
+            if causality == "parameter":
+                setattr(self, name, float(start))
+                variability = Fmi2Variability.tunable if name in TUNABLE else Fmi2Variability.fixed
+                self.register_variable(Real(
+                    name, causality=Fmi2Causality.parameter, variability=variability,
+                    initial=Fmi2Initial.exact, description=desc,
+                    setter=lambda v, n=name: self._set_parameter(n, v)))
+            elif causality == "input":
+                setattr(self, name, float(start))
+                self.register_variable(Real(
+                    name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                    description=desc, setter=lambda v, n=name: self._set_input(n, v)))
+            else:
+                setattr(self, name, 0.0)
+                self.register_variable(Real(
+                    name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                    initial=Fmi2Initial.calculated, description=desc,
+                    getter=lambda n=name: self._get_output(n)))
+        self._initialize_state()
+
+    # --- setters and getters -------------------------------------------------------------
+    def _set_input(self, name, value):
+        value = float(value)
+        setattr(self, name, value)
+        if math.isfinite(value):
+            if self._bad:
+                self._bad.pop(name, None)
+        else:
+            self._bad[name] = value
+            self.log(f"Athlete: input {name} = {value} at t = {self._time!r} s is not finite; "
+                     "the next doStep will be discarded", Fmi2Status.error)
+
+    def _set_parameter(self, name, value):
+        value = float(value)
+        setattr(self, name, value)
+        problem = self._parameter_problem(name, value)
+        if name not in TUNABLE:
+            if self._initialized:
+                problem = f"{name} = {value} is fixed and cannot change after initialization"
+            else:
+                self._dirty = True
+        if problem is None:
+            self._bad.pop(name, None)
+        else:
+            self._bad[name] = value
+            self.log(f"Athlete: parameter {problem} (set at t = {self._time!r} s); "
+                     "the next doStep will be discarded", Fmi2Status.error)
+
+    @staticmethod
+    def _parameter_problem(name, value):
+        """A message if a parameter value is illegal on its own, else None (the body is checked whole)."""
+        if not math.isfinite(value):
+            return f"{name} = {value} is not finite"
+        if name in ("rk4_substep", "max_speed", "max_rate") and value <= 0.0:
+            return f"{name} = {value} must be > 0"
+        return None
+
+    def _get_output(self, name):
+        if self._dirty:
+            self._initialize_state()
+        return getattr(self, name)
+
+    # --- FMI life cycle --------------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t0 = float(start_time)
+        self._time = self._t0
+
+    def exit_initialization_mode(self):
+        self._initialize_state()
+        self._initialized = True
+        if self._fault is not None:
+            self.log(self._fault, Fmi2Status.error)
+
+    def _initialize_state(self):
+        """Build the body from the parameters and the state from the *_start values; record a fault."""
+        self._dirty = False
+        self._fault = None
+        try:
+            values = {n: getattr(self, n) for n in self._params}
+            body = Body.from_parameters(values, name="Athlete parameters")
+            self._p = model.params_from_body(body, values["g"])
+            self._x = np.array([values[f"{n}_start"] for n in model.COORDINATES + model.RATES])
+            self._time = self._t0
+            self._update_outputs()
+        except Exception as exc:  # BodyError, ValueError; anything else is reported the same way
+            self._p = None
+            self._fault = (f"Athlete: impossible parameters at t = {self._t0!r} s: {exc}")
+
+    def do_step(self, current_time, step_size):
+        try:
+            return self._do_step(current_time, step_size)
+        except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
+            self.log(f"Athlete: doStep from t = {current_time!r} s with h = {step_size!r} s failed: "
+                     f"{type(exc).__name__}: {exc}", Fmi2Status.error)
+            return False
+
+    def _do_step(self, t, h):
+        if self._fault is not None:
+            return self._discard(self._fault)
+        if self._bad:
+            name, value = next(iter(self._bad.items()))
+            kind = "input" if name in self._inputs else "parameter"
+            return self._discard(f"Athlete: {kind} {name} = {value} at t = {t!r} s is not allowed "
+                                 f"(inputs must be finite; rk4_substep, max_speed, max_rate > 0)")
+        if not (math.isfinite(h) and h > 0.0):
+            return self._discard(f"Athlete: communicationStepSize = {h!r} s at t = {t!r} s must be > 0")
+        if not abs(t - self._time) <= TIME_SLACK * max(1.0, abs(self._time)):
+            return self._discard(f"Athlete: expected currentCommunicationPoint = {self._time!r} s "
+                                 f"but was {t!r} s (a step must continue the last one)")
+        tau = np.array([getattr(self, f"tau_{j}") for j in model.JOINTS])
+        reaction = np.array([self.bed_Rx, self.bed_Ry, self.bed_MA])
+        x = integrate.rk4_interval(self._p, self._x, h, self.rk4_substep, tau, reaction)
+        problem = self._divergence(x, t + h)
+        if problem is not None:
+            return self._discard(problem + f" (step from t = {t!r} s, h = {h!r} s; state kept at t = {t!r} s)")
+        self._x = x
+        self._time = t + h
+        self._update_outputs()
+        return True
+
+    def _divergence(self, x, t_end):
+        """A message naming the diverging variable, its value and the time, or None."""
+        names = model.COORDINATES + model.RATES
+        if not np.all(np.isfinite(x)):
+            i = int(np.flatnonzero(~np.isfinite(x))[0])
+            return f"Athlete: diverging state: {names[i]} = {x[i]} at t = {t_end!r} s is not finite"
+        speed = math.hypot(x[9], x[10])
+        if speed > self.max_speed:
+            return (f"Athlete: diverging state: hip speed |(vx_hip, vy_hip)| = {speed:.6g} m/s at "
+                    f"t = {t_end!r} s exceeds max_speed = {self.max_speed:g} m/s")
+        rates = np.abs(x[11:])
+        i = int(np.argmax(rates))
+        if rates[i] > self.max_rate:
+            return (f"Athlete: diverging state: {names[11 + i]} = {x[11 + i]:.6g} rad/s at t = {t_end!r} s "
+                    f"exceeds max_rate = {self.max_rate:g} rad/s")
+        return None
+
+    def _discard(self, message):
+        self.log(message, Fmi2Status.discard)
+        return False
+
+    def _update_outputs(self):
+        p, q, qd = self._p, self._x[:9], self._x[9:]
+        for name, value in zip(model.COORDINATES + model.RATES, self._x.tolist()):
+            setattr(self, name, value)
+        ankle = model.point_position(p, q, "ankle")
+        ankle_v = model.point_velocity(p, q, qd, "ankle")
+        com = model.point_position(p, q, "com")
+        self.ankle_x, self.ankle_y = float(ankle[0]), float(ankle[1])
+        self.ankle_vx, self.ankle_vy = float(ankle_v[0]), float(ankle_v[1])
+        self.com_x, self.com_y = float(com[0]), float(com[1])
+        self.angular_momentum = float(model.angular_momentum(p, q, qd))
+        self.energy = float(model.energy(p, q, qd))
+
+    # --- FMU state: the whole state, not only the registered variables ---------------------
+    def _get_fmu_state(self):
+        return {"x": self._x.tolist(), "time": self._time, "t0": self._t0,
+                "values": {n: getattr(self, n) for n in self._params + self._inputs},
+                "bad": dict(self._bad), "initialized": self._initialized}
+
+    def _set_fmu_state(self, state):
+        for name, value in state["values"].items():
+            setattr(self, name, value)
+        self._bad = dict(state["bad"])
+        self._t0 = state["t0"]
+        self._initialized = state["initialized"]
+        self._initialize_state()  # rebuilds the body from the restored parameters
+        self._x = np.array(state["x"], dtype=float)
+        self._time = state["time"]
+        if self._p is not None:
+            self._update_outputs()

@@ -1,0 +1,187 @@
+"""The Bed.fmu slave implementation: the weightless trampoline bed (paper Appendix A), direct feedthrough.
+
+Thin wrapper over somersault_physics.bed: variables come from interface.BED (registration order =
+value reference). The outputs [bed_Rx N, bed_Ry N, bed_MA N m, in_contact, deflection m] answer the
+inputs set just before they are read (computed on the first read after a set); the one piece of
+discrete state, the touchdown point x [m], is updated at doStep from the inputs at the step's start.
+Faults never raise out of the slave (pythonfmu turns an exception into fmi2Fatal and drops the
+instance): they are logged with the variable, the value and the time, and doStep returns False.
+"""
+
+import math
+
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.fmi2slave import Fmi2Slave
+from pythonfmu.variables import Boolean, Real
+
+from somersault_physics import __version__, interface
+from somersault_physics.bed import BedCoefficients, BedContact, deflection
+
+TIME_SLACK = 1e-9  # relative slack on "the communication point continues the last one" (see athlete_slave)
+OUTPUTS = ("bed_Rx", "bed_Ry", "bed_MA", "in_contact", "deflection")
+
+
+class BedSlave(Fmi2Slave):
+
+    author = "somersault-fmu"
+    description = ("Weightless trampoline bed (Blajer & Czaplicki 2001, Appendix A): reaction on the "
+                   "ankle and moment on the foot from the ankle pose, direct feedthrough")
+    version = __version__
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._params = [e[0] for e in interface.BED if e[1] == "parameter"]
+        self._inputs = [e[0] for e in interface.BED if e[1] == "input"]
+        self._bad = {}
+        self._fault = None
+        self._t0 = 0.0
+        self._time = 0.0
+        self._stale = True        # inputs or parameters changed since the outputs were computed
+        self._initialized = False
+        self._contact = None      # BedContact: holds the touchdown point
+        for name, causality, unit, desc, start in interface.BED:
+            if causality == "parameter":
+                setattr(self, name, float(start))
+                self.register_variable(Real(
+                    name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                    initial=Fmi2Initial.exact, description=desc,
+                    setter=lambda v, n=name: self._set_parameter(n, v)))
+            elif causality == "input":
+                setattr(self, name, float(start))
+                self.register_variable(Real(
+                    name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                    description=desc, setter=lambda v, n=name: self._set_input(n, v)))
+            elif name == "in_contact":
+                self.in_contact = False
+                self.register_variable(Boolean(
+                    name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
+                    initial=Fmi2Initial.calculated, description=desc,
+                    getter=lambda: self._get_output("in_contact")))
+            else:
+                setattr(self, name, 0.0)
+                self.register_variable(Real(
+                    name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                    initial=Fmi2Initial.calculated, description=desc,
+                    getter=lambda n=name: self._get_output(n)))
+        self._build()
+
+    # --- setters and getters -------------------------------------------------------------
+    def _set_input(self, name, value):
+        value = float(value)
+        setattr(self, name, value)
+        self._stale = True
+        if math.isfinite(value):
+            if self._bad:
+                self._bad.pop(name, None)
+        else:
+            self._bad[name] = value
+            self.log(f"Bed: input {name} = {value} at t = {self._time!r} s is not finite; the outputs "
+                     "are NaN and the next doStep will be discarded", Fmi2Status.error)
+
+    def _set_parameter(self, name, value):
+        value = float(value)
+        setattr(self, name, value)
+        if self._initialized:
+            self._bad[name] = value
+            self.log(f"Bed: parameter {name} = {value} is fixed and cannot change after initialization "
+                     f"(set at t = {self._time!r} s); the next doStep will be discarded", Fmi2Status.error)
+        else:
+            self._build()
+
+    def _get_output(self, name):
+        if self._stale:
+            self._compute()
+        return getattr(self, name)
+
+    def _compute(self):
+        """Outputs from the current inputs and the stored touchdown point; NaN on a fault."""
+        self._stale = False
+        try:
+            if self._fault is not None or self._bad:
+                raise ValueError(self._fault or "non-finite input")
+            (rx, ry, ma), contact = self._contact.reaction(
+                self.ankle_x, self.ankle_y, self.ankle_vx, self.ankle_vy, self.phi_foot, self.w_foot)
+            self.bed_Rx, self.bed_Ry, self.bed_MA = rx, ry, ma
+            self.in_contact = contact
+            self.deflection = float(deflection(self._contact.coef, self.ankle_y))
+        except Exception as exc:
+            self.bed_Rx = self.bed_Ry = self.bed_MA = self.deflection = math.nan
+            self.in_contact = False
+            if not self._bad and self._fault is None:  # those were logged when they happened
+                self.log(f"Bed: outputs at t = {self._time!r} s failed: {type(exc).__name__}: {exc}",
+                         Fmi2Status.error)
+
+    # --- FMI life cycle --------------------------------------------------------------------
+    def _build(self):
+        """Bed coefficients from the parameters (checked by BedCoefficients); record a fault."""
+        self._stale = True
+        self._fault = None
+        try:
+            coef = BedCoefficients(**{n: getattr(self, n) for n in self._params})
+            touchdown = None if self._contact is None else self._contact.touchdown_x
+            self._contact = BedContact(coef)
+            self._contact.touchdown_x = touchdown
+        except Exception as exc:
+            self._fault = f"Bed: impossible parameters at t = {self._t0!r} s: {exc}"
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t0 = float(start_time)
+        self._time = self._t0
+
+    def exit_initialization_mode(self):
+        self._build()
+        self._initialized = True
+        if self._fault is not None:
+            self.log(self._fault, Fmi2Status.error)
+
+    def do_step(self, current_time, step_size):
+        try:
+            return self._do_step(current_time, step_size)
+        except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
+            self.log(f"Bed: doStep from t = {current_time!r} s with h = {step_size!r} s failed: "
+                     f"{type(exc).__name__}: {exc}", Fmi2Status.error)
+            return False
+
+    def _do_step(self, t, h):
+        if self._fault is not None:
+            return self._discard(self._fault)
+        if self._bad:
+            name, value = next(iter(self._bad.items()))
+            kind = "input" if name in self._inputs else "parameter"
+            return self._discard(f"Bed: {kind} {name} = {value} at t = {t!r} s is not allowed "
+                                 "(inputs must be finite; parameters are fixed after initialization)")
+        if not (math.isfinite(h) and h > 0.0):
+            return self._discard(f"Bed: communicationStepSize = {h!r} s at t = {t!r} s must be > 0")
+        if not abs(t - self._time) <= TIME_SLACK * max(1.0, abs(self._time)):
+            return self._discard(f"Bed: expected currentCommunicationPoint = {self._time!r} s "
+                                 f"but was {t!r} s (a step must continue the last one)")
+        # The touchdown point is the ankle x at the first communication point in contact.
+        self._contact.update(self.ankle_x, self.ankle_y)
+        self._time = t + h
+        self._stale = True
+        return True
+
+    def _discard(self, message):
+        self.log(message, Fmi2Status.discard)
+        return False
+
+    # --- FMU state: registered values plus the touchdown point and the time ----------------
+    def _get_fmu_state(self):
+        return {"time": self._time, "t0": self._t0, "initialized": self._initialized,
+                "touchdown_x": None if self._contact is None else self._contact.touchdown_x,
+                "values": {n: getattr(self, n) for n in self._params + self._inputs},
+                "bad": dict(self._bad)}
+
+    def _set_fmu_state(self, state):
+        for name, value in state["values"].items():
+            setattr(self, name, value)
+        self._bad = dict(state["bad"])
+        self._t0 = state["t0"]
+        self._time = state["time"]
+        self._initialized = state["initialized"]
+        self._build()
+        if self._contact is not None:
+            self._contact.touchdown_x = state["touchdown_x"]
+        self._stale = True
