@@ -211,6 +211,7 @@ def test_flight_matches_python(flight, params):
     q = mr.columns(flight, pm.COORDINATES, "athlete.")
     # The target: every angle within 1e-5 rad after 1 s (measured: ~1e-10 with rtol 1e-10).
     assert t[-1] == pytest.approx(1.0)
+    assert flight["athlete.ankle_y"].min() > 0.5  # a real flight: the bed is never reached
     assert np.abs(q[-1, 2:] - ref[-1, 2:9]).max() < 1e-5
     assert np.abs(q - ref[:, :9]).max() < 1e-5
     # The flight is torque free: momentum about the centre of mass and energy are constant (to the
@@ -227,6 +228,20 @@ def test_flight_matches_python(flight, params):
     v = pm.point_velocity(params, q, qd, "ankle")
     np.testing.assert_allclose(flight["athlete.ankle_vx"], v[:, 0], atol=1e-12)
     np.testing.assert_allclose(flight["athlete.ankle_vy"], v[:, 1], atol=1e-12)
+
+
+def test_flight_of_another_body_matches_python():
+    # The body record's values reach the derived arrays (mu, K) when overridden at simulation time.
+    path = DEFAULT_BODY.parent / "male_90kg_190cm.json"
+    body = json.loads(path.read_text())["segments"]
+    params = {f"athlete.body.{seg}_{k}": v for seg, fields in body.items() for k, v in fields.items()
+              if not (k == "length" and seg in ("foot", "forearm", "head"))}  # drawing lengths only
+    d = mr.on_grid(mr.simulate("Trampoline.Examples.Flight", params=params, tolerance=1e-10), 0.01)
+    p = pm.params_from_body(load_body(path))
+    ref = python_reference(p, sb.BedCoefficients(), FLIGHT_Q0, FLIGHT_V0, d["time"], lambda *a: np.zeros(6),
+                           rtol=1e-12, atol=1e-12)
+    assert d["athlete.energy"][0] == pytest.approx(float(pm.energy(p, FLIGHT_Q0, FLIGHT_V0)), rel=1e-12)
+    assert np.abs(mr.columns(d, pm.COORDINATES, "athlete.") - ref[:, :9]).max() < 1e-5  # as for the default body
 
 
 def test_bed_cycle_matches_bed_reaction(coef):
@@ -258,8 +273,9 @@ def test_drop_matches_python(drop, params, coef):
     assert contact.any() and not contact[-1] and y_hip.min() < 0.3
     # The target: hip height within 1 mm over 1 s (measured: ~4e-8 m).
     assert np.abs(y_hip - ref[:, 1]).max() < 1e-3
-    # and every angle within 1e-4 rad (measured ~1e-7 rad; the bed's kinks cost a few orders).
-    assert np.abs(mr.columns(drop, ANGLES, "athlete.") - ref[:, 2:9]).max() < 1e-4
+    # and every angle within 1e-6 rad (measured ~2e-9 rad at tolerance 1e-8; the margin covers the
+    # bed's kinks at touchdown and lift-off, which both integrators resolve only to their tolerance).
+    assert np.abs(mr.columns(drop, ANGLES, "athlete.") - ref[:, 2:9]).max() < 1e-6
 
 
 def test_somersault_matches_python(params, coef):
@@ -273,9 +289,11 @@ def test_somersault_matches_python(params, coef):
     assert first_touch > 0 and d["athlete.phi_trunk"][first_touch] - PI > 1.8 * PI
     np.testing.assert_allclose(d["torques.tau_hip"], np.interp(t, SOMERSAULT_TABLE[:, 0], SOMERSAULT_TABLE[:, 1]),
                                atol=1e-9)
-    # Same motion as the Python physics: hip within 1 mm, angles within 1e-4 rad over 1.7 s.
-    assert np.abs(d["athlete.y_hip"] - ref[:, 1]).max() < 1e-3
-    assert np.abs(mr.columns(d, ANGLES, "athlete.") - ref[:, 2:9]).max() < 1e-4
+    # Same motion as the Python physics over 1.7 s, through the landing: hip within 1e-5 m and
+    # angles within 1e-5 rad (measured ~8e-8 m and ~2e-7 rad at tolerance 1e-8; the landing at
+    # 6.9 m/s with 0.8 m of deflection amplifies the tolerance-level differences of the two solvers).
+    assert np.abs(d["athlete.y_hip"] - ref[:, 1]).max() < 1e-5
+    assert np.abs(mr.columns(d, ANGLES, "athlete.") - ref[:, 2:9]).max() < 1e-5
 
 
 # --- against the FMU co-simulation ------------------------------------------------------------------
@@ -311,3 +329,45 @@ def test_drop_matches_fmu(drop, coef):
     # Co-simulation with 1 ms communication steps against the monolithic Modelica model: the
     # issue's 1 mm over 1 s (measured ~3e-5 m, the coupling error of the held bed reaction).
     assert np.abs(drop["athlete.y_hip"] - y_fmu).max() < 1e-3
+
+
+def test_somersault_matches_fmu(coef):
+    master = _fmus_or_skip()
+    d = mr.on_grid(mr.simulate("Trampoline.Examples.Somersault"), 0.005)
+    system = master.System.from_files(load_body(DEFAULT_BODY), coef,
+                                      np.concatenate([SOMERSAULT_Q0, SOMERSAULT_V0]))
+    feedback = master.Feedback(SOMERSAULT_K, SOMERSAULT_C, lambda t: (SOMERSAULT_Q0, np.zeros(9)))
+
+    def table(t):
+        return np.array([np.interp(t, SOMERSAULT_TABLE[:, 0], SOMERSAULT_TABLE[:, j]) for j in range(1, 7)])
+
+    res = master.run(system, 0.0, 1.7, torque=table, feedback=feedback, coupling=master.Coupling(step=1e-3))
+    assert not res.partial, res.failure
+    fmu = np.stack([np.interp(d["time"], res.data["time"], res.data[n]) for n in pm.COORDINATES], -1)
+    q = mr.columns(d, pm.COORDINATES, "athlete.")
+    # 1 ms co-simulation (torques and posture feedback held over each step) against the monolithic
+    # model, through the landing: hip within 1 mm, angles within 1e-3 rad (measured ~4e-5 m and
+    # ~3e-4 rad, most of it from the landing; ~6e-5 rad in flight).
+    assert np.abs(q[:, 1] - fmu[:, 1]).max() < 1e-3
+    assert np.abs(q[:, 2:] - fmu[:, 2:]).max() < 1e-3
+
+
+# --- the helper's command line and errors ---------------------------------------------------------
+
+def test_command_line(tmp_path, capsys):
+    assert mr.main(["Trampoline.Bed", "--check"]) == 0
+    assert "balanced = True" in capsys.readouterr().out
+    out = tmp_path / "cycle.csv"
+    assert mr.main(["Trampoline.Examples.BedCycle", "--stop", "0.5", "--out", str(out)]) == 0
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[0] == "time" and "bed.bed_Ry" in header
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert rows[-1, 0] == pytest.approx(0.5) and rows.shape[1] == len(header)
+    assert mr.main(["Trampoline.NoSuchModel"]) == 2
+    assert "no file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kwargs, words", [({"stop_time": -1.0}, "stop_time"), ({"interval": 0.0}, "interval")])
+def test_simulate_rejects_bad_settings(kwargs, words):
+    with pytest.raises(ValueError, match=words):
+        mr.simulate("Trampoline.Examples.BedCycle", **kwargs)

@@ -4,7 +4,7 @@ model Somersault "Coupled back somersault in pike: take-off, flight driven by a 
   // turning backwards at 3.7 rad/s). The joint torques are the table's torques plus posture
   // spring-dampers about the initial (straight) posture, as in Drop. The table pikes the hips
   // (450 N.m from 0.35 s to 0.85 s) so the body turns faster, and lets the springs open it again
-  // before landing; the athlete lands at about 1.42 s with the trunk about 13 degrees short of a
+  // before landing; the athlete lands at about 1.435 s with the trunk about 11 degrees short of a
   // full turn and sinks into the bed until the end of the experiment.
   import Trampoline.Units;
   parameter Units.RotationalSpringConstant k_joint[6] = {300, 1500, 200, 300, 100, 200} "posture stiffnesses {hip, knee, ankle, shoulder, elbow, neck}";
