@@ -1,0 +1,231 @@
+"""Reinsch cubic smoothing splines of recorded coordinates, with q'' free to jump at contact changes.
+
+The bed's damping switches with contact, so at touchdown, take-off and landing the accelerations
+jump while positions and velocities stay continuous. A spline smoothed across the switch smears
+that jump; a spline fitted to each phase alone has its second derivative pinned to zero at the phase
+ends (natural end conditions). Here each column y(t) is fitted over the whole recording as
+
+    y(t) = s(t) + sum_k c_k (t - t_k)_+^2        (a partially linear smoothing spline)
+
+where s is Reinsch's (1967) natural cubic smoothing spline with a knot at every sample (it minimises
+sum (y_i - fit_i)^2 + lam int s''(u)^2 du, u = (t - t_0)/h in samples, exactly the problem that
+scipy.interpolate.make_smoothing_spline solves) and the truncated quadratics let y'' jump by 2 c_k at
+each switch time t_k (touchdown, take-off, landing; they need not be sample times). The c_k are
+estimated together with s: c = (X^T (I - S) X)^-1 X^T (I - S) y with S the spline's hat matrix. So
+every sample serves both phases around a switch, no phase end is pinned, and the jump is kept.
+(Tried and dropped: local one-sided cubic estimates of the jump, and Gaussian-localised jump
+functions; both were less accurate on the reference motions.)
+
+The smoothing parameter lam is chosen per column, either by generalised cross-validation (GCV,
+Wahba 1990; the default, as make_smoothing_spline does) or from a given noise level sigma by
+Reinsch's criterion sum (r_i - s(t_i))^2 = n sigma^2. Both are evaluated for many lam at once in the
+Demmler-Reinsch basis of the uniform grid at the median spacing (DST-I sines; exact but for two
+rank-one end terms), so choosing costs one fast sine transform. The fit itself is exact on the
+actual sample times: one banded solve per column (Reinsch's algorithm) and the natural cubic spline
+through the smoothed values, identical to make_smoothing_spline's result for the same lam
+(tests/test_smoothing.py checks it). q, q', q'' are analytic at any time.
+
+Only samples within the recording are used; the analysed window should lie inside it with a few
+samples to spare at each end (the paper's remedy for the natural end conditions s'' = 0).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft
+import scipy.linalg
+from scipy.interpolate import CubicSpline
+
+LOG10_LAM = np.linspace(-8.0, 10.0, 37)  # coarse trial smoothing parameters, u in samples (0.5 decades)
+REFINE = np.linspace(-0.5, 0.5, 21)      # then +-0.5 decade around the best at 0.05 decades
+MIN_SIDE = 3  # samples needed on each side of a switch time to estimate its jump
+
+
+@dataclass(frozen=True, eq=False)
+class SmoothFit:
+    """Smoothed columns y(t) [column units] with analytic derivatives at any time t [s].
+
+    spline : CubicSpline in u = (t - t0) / h, values shape (ncol,)
+    breaks : (k,) switch times [s]; jumps : (k, ncol) coefficients c_k [unit/s^2] (y'' jumps by 2 c_k)
+    lam : (ncol,) smoothing parameters (u in samples); noise : (ncol,) RMS of the residuals
+    t_min, t_max : the fitted time range [s]
+    """
+
+    t0: float
+    h: float
+    spline: CubicSpline
+    breaks: np.ndarray
+    jumps: np.ndarray
+    lam: np.ndarray
+    noise: np.ndarray
+    t_min: float
+    t_max: float
+
+    def __call__(self, t, nu=0):
+        """Value (nu=0), first (1) or second (2) time derivative, shape (..., ncol) [unit/s^nu].
+
+        Right-continuous at the breaks: at t = t_k the second derivative is the later phase's.
+        """
+        if nu not in (0, 1, 2):
+            raise ValueError(f"derivative order nu = {nu}; expected 0, 1 or 2")
+        t = np.asarray(t, dtype=float)
+        u = (t - self.t0) / self.h
+        return self.spline(u, nu) / self.h**nu + jump_basis(t, self.breaks, nu) @ self.jumps
+
+
+def jump_basis(t, breaks, nu=0):
+    """d^nu/dt^nu of (t - t_k)_+^2 for every break, shape (..., k); right-continuous at t_k."""
+    t = np.asarray(t, dtype=float)
+    sv = t[..., None] - np.asarray(breaks, dtype=float)
+    if nu == 0:
+        return np.maximum(sv, 0.0) ** 2
+    if nu == 1:
+        return 2.0 * np.maximum(sv, 0.0)
+    return 2.0 * (sv >= 0.0)
+
+
+def reinsch_bands(u):
+    """Reinsch's Q (n, n-2) as its three bands (a, b, c) and R as diagonal and off-diagonal, for knots u.
+
+    Column j of Q holds a_j, b_j, c_j in rows j, j+1, j+2; int s''^2 du = g^T Q R^-1 Q^T g.
+    Returns a, b, c (m,), r0 (m,), r1 (m-1,) with m = n - 2.
+    """
+    hh = np.diff(u)
+    a, c = 1.0 / hh[:-1], 1.0 / hh[1:]
+    return a, -a - c, c, (hh[:-1] + hh[1:]) / 3.0, hh[1:-1] / 6.0
+
+
+def q_transpose(bands, y):
+    """Q^T y, shape (m, ncol)."""
+    a, b, c = bands[:3]
+    return a[:, None] * y[:-2] + b[:, None] * y[1:-1] + c[:, None] * y[2:]
+
+
+def q_times(bands, gamma):
+    """Q gamma, shape (n, ncol)."""
+    a, b, c = bands[:3]
+    m = gamma.shape[0]
+    out = np.zeros((m + 2,) + gamma.shape[1:])
+    out[:-2] += a[:, None] * gamma
+    out[1:-1] += b[:, None] * gamma
+    out[2:] += c[:, None] * gamma
+    return out
+
+
+def penalty_banded(bands, lam):
+    """R + lam Q^T Q in the upper banded storage of scipy.linalg.solveh_banded, shape (3, m)."""
+    a, b, c, r0, r1 = bands
+    ab = np.zeros((3, a.size))
+    ab[2] = r0 + lam * (a**2 + b**2 + c**2)
+    ab[1, 1:] = r1 + lam * (b[:-1] * a[1:] + c[:-1] * b[1:])
+    ab[0, 2:] = lam * c[:-2] * a[2:]
+    return ab
+
+
+def uniform_spectrum(m):
+    """Demmler-Reinsch eigenvalues kappa (m,) and scales 1/sqrt(rho) of a unit-spaced grid.
+
+    On a unit grid Q^T is the second difference, R = I - T/6 and Q^T Q = T^2 + e_1 e_1^T + e_m e_m^T
+    with T = tridiag(-1, 2, -1), whose eigenvectors are the DST-I sines. Dropping the two end terms
+    diagonalises the problem: kappa_j = lambda_j^2 / rho_j, rho_j = 1 - lambda_j / 6.
+    """
+    lam_t = 4.0 * np.sin(np.arange(1, m + 1) * np.pi / (2.0 * (m + 1))) ** 2
+    rho = 1.0 - lam_t / 6.0
+    return lam_t**2 / rho, 1.0 / np.sqrt(rho)
+
+
+def _select(kappa, z, Zx, n, noise, log10_lam):
+    """Choose lam per column from the spectral form, coarse grid then refined; returns lam (ncol,)."""
+    coarse = _select_on(kappa, z, Zx, n, noise, np.asarray(log10_lam, dtype=float))
+    lam = np.empty(z.shape[1])
+    for value in np.unique(coarse):
+        cols = np.flatnonzero(coarse == value)
+        noise_c = None if noise is None else np.asarray(noise)[cols]
+        lam[cols] = _select_on(kappa, z[:, cols], Zx, n, noise_c, np.log10(value) + REFINE)
+    return lam
+
+
+def _select_on(kappa, z, Zx, n, noise, log10_lam):
+    """Best lam (ncol,) on one grid of log10 lam: GCV minimum or Reinsch's criterion."""
+    lam = 10.0 ** log10_lam                                          # (L,)
+    D = 1.0 / (1.0 + lam[:, None] * kappa[None, :])                   # (L, m)
+    # residual r = lam Q gamma: |r|^2 = sum lam^2 kappa D^2 z^2; hat-matrix trace n - sum lam kappa D
+    k = Zx.shape[1]
+    if k:
+        # partially linear model: jumps c = (X^T (I-S) X)^-1 X^T (I-S) y for every trial lam
+        G = np.einsum("mi,lm,mj->lij", Zx, D, Zx)                     # (L, k, k)
+        b = np.einsum("mi,lm,mc->lic", Zx, D, z)                      # (L, k, ncol)
+        zeta = z[None] - np.einsum("mi,lic->lmc", Zx, np.linalg.solve(G, b))   # (L, m, ncol)
+        rss = np.einsum("lm,lmc->lc", lam[:, None] ** 2 * kappa * D**2, zeta**2)
+    else:
+        rss = (lam[:, None] ** 2 * kappa * D**2) @ z**2               # (L, ncol)
+    trace = n - np.sum(lam[:, None] * kappa * D, axis=1) + k          # (L,)
+    if noise is None:
+        gcv = n * rss / np.maximum(n - trace, 1e-12)[:, None] ** 2
+        best = np.argmin(gcv, axis=0)
+    else:
+        # Reinsch's criterion: the largest lam whose residual sum of squares stays <= n sigma^2
+        target = n * np.asarray(noise, dtype=float) ** 2
+        ok = rss <= target[None, :]
+        best = np.where(ok.any(axis=0), lam.size - 1 - np.argmax(ok[::-1], axis=0), 0)
+    return lam[best]
+
+
+def fit(t, y, noise=None, breaks=(), log10_lam=LOG10_LAM, lam=None):
+    """Fit smoothing splines to every column of y sampled at times t.
+
+    Parameters
+    ----------
+    t : (n,) strictly increasing sample times [s]
+    y : (n, ncol) or (n,) samples [column units]
+    noise : None (GCV) or (ncol,) standard deviation of the measurement noise per column [column units]
+    breaks : switch times [s] where y'' may jump; those with fewer than MIN_SIDE samples on a side
+        are ignored
+    lam : optional (ncol,) smoothing parameters to use instead of choosing them (u in samples)
+
+    Returns
+    -------
+    SmoothFit
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if y.ndim == 1:
+        y = y[:, None]
+    n, ncol = y.shape[0], y.shape[1]
+    if t.ndim != 1 or t.size != n or n < 5:
+        raise ValueError(f"smoothing needs t (n,) and y (n, ncol) with n >= 5, got {t.shape}, {y.shape}")
+    if noise is not None:
+        noise = np.broadcast_to(np.asarray(noise, dtype=float), (ncol,))
+        if np.any(~np.isfinite(noise)) or np.any(noise < 0):
+            raise ValueError(f"noise levels must be finite and >= 0, got {noise}")
+    h = float(np.median(np.diff(t)))
+    u = (t - t[0]) / h
+    breaks = np.array(sorted(float(b) for b in breaks
+                             if np.sum(t < b) >= MIN_SIDE and np.sum(t >= b) >= MIN_SIDE), dtype=float)
+    X = jump_basis(t, breaks)                                               # (n, k) [s^2]
+    r = y
+    k = X.shape[1]
+    if lam is None:
+        kappa, scale = uniform_spectrum(n - 2)
+        d2 = np.concatenate([r, X], axis=1)
+        d2 = d2[:-2] - 2.0 * d2[1:-1] + d2[2:]
+        z = scipy.fft.dst(d2, type=1, norm="ortho", axis=0) * scale[:, None]
+        lam = _select(kappa, z[:, :ncol], z[:, ncol:], n, noise, log10_lam)
+    lam = np.array(np.broadcast_to(np.asarray(lam, dtype=float), (ncol,)))
+    # exact Reinsch fit on the actual knots, one banded solve per column: g = r - lam Q gamma
+    bands = reinsch_bands(u)
+    qr, qx = q_transpose(bands, r), q_transpose(bands, X)
+    gamma = np.empty((n - 2, ncol))
+    c = np.zeros((k, ncol))
+    for col in range(ncol):
+        sol = scipy.linalg.solveh_banded(penalty_banded(bands, lam[col]),
+                                         np.concatenate([qr[:, col:col + 1], qx], axis=1))
+        if k:
+            c[:, col] = np.linalg.solve(qx.T @ sol[:, 1:], qx.T @ sol[:, 0])
+        gamma[:, col] = sol[:, 0] - sol[:, 1:] @ c[:, col]
+    jumps = c
+    r = r - X @ c
+    resid = lam[None, :] * q_times(bands, gamma)
+    spline = CubicSpline(u, r - resid, axis=0, bc_type="natural")
+    return SmoothFit(t0=float(t[0]), h=h, spline=spline, breaks=breaks, jumps=jumps, lam=lam,
+                     noise=np.sqrt(np.mean(resid**2, axis=0)), t_min=float(t[0]), t_max=float(t[-1]))
