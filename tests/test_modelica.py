@@ -21,8 +21,6 @@ from somersault_physics import interface
 from somersault_physics import model as pm
 from somersault_physics.body import load_body
 
-rumoca = pytest.importorskip("rumoca")
-
 PI = math.pi
 # The examples' initial states and posture springs, as written in modelica/Trampoline/Examples/*.mo.
 FLIGHT_Q0 = np.array([0.0, 2.5, 3.0, 0.3, 0.1, 1.4, 2.8, 2.6, 3.2])
