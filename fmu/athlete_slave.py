@@ -9,6 +9,7 @@ and the time, and doStep returns False (fmi2Discard) leaving the state at the st
 """
 
 import math
+import re
 
 import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
@@ -17,7 +18,7 @@ from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Real
 
 from somersault_physics import __version__, integrate, interface, model
-from somersault_physics.body import Body
+from somersault_physics.body import SEGMENTS, Body
 
 TUNABLE = ("rk4_substep", "max_speed", "max_rate")  # may change between steps; the body may not
 # Relative slack on "the communication point continues the last one": a master on the grid
@@ -75,7 +76,7 @@ class AthleteSlave(Fmi2Slave):
                 self._bad.pop(name, None)
         else:
             self._bad[name] = value
-            self.log(f"Athlete: input {name} = {value} at t = {self._time!r} s is not finite; "
+            self._log(f"Athlete: input {name} = {value} at t = {self._time!r} s is not finite; "
                      "the next doStep will be discarded", Fmi2Status.error)
 
     def _set_parameter(self, name, value):
@@ -91,7 +92,7 @@ class AthleteSlave(Fmi2Slave):
             self._bad.pop(name, None)
         else:
             self._bad[name] = value
-            self.log(f"Athlete: parameter {problem} (set at t = {self._time!r} s); "
+            self._log(f"Athlete: parameter {problem} (set at t = {self._time!r} s); "
                      "the next doStep will be discarded", Fmi2Status.error)
 
     @staticmethod
@@ -117,7 +118,7 @@ class AthleteSlave(Fmi2Slave):
         self._initialize_state()
         self._initialized = True
         if self._fault is not None:
-            self.log(self._fault, Fmi2Status.error)
+            self._log(self._fault, Fmi2Status.error)
 
     def _initialize_state(self):
         """Build the body from the parameters and the state from the *_start values; record a fault."""
@@ -132,13 +133,16 @@ class AthleteSlave(Fmi2Slave):
             self._update_outputs()
         except Exception as exc:  # BodyError, ValueError; anything else is reported the same way
             self._p = None
-            self._fault = (f"Athlete: impossible parameters at t = {self._t0!r} s: {exc}")
+            # Body errors say "thigh.com"; the FMU variable is thigh_com.
+            text = re.sub(r"\b(%s)\.(\w+)\b" % "|".join(SEGMENTS), r"\1_\2", str(exc))
+            text = text.replace("Athlete parameters: ", "")
+            self._fault = f"Athlete: impossible parameters at t = {self._t0!r} s: {text}"
 
     def do_step(self, current_time, step_size):
         try:
             return self._do_step(current_time, step_size)
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
-            self.log(f"Athlete: doStep from t = {current_time!r} s with h = {step_size!r} s failed: "
+            self._log(f"Athlete: doStep from t = {current_time!r} s with h = {step_size!r} s failed: "
                      f"{type(exc).__name__}: {exc}", Fmi2Status.error)
             return False
 
@@ -157,7 +161,13 @@ class AthleteSlave(Fmi2Slave):
                                  f"but was {t!r} s (a step must continue the last one)")
         tau = np.array([getattr(self, f"tau_{j}") for j in model.JOINTS])
         reaction = np.array([self.bed_Rx, self.bed_Ry, self.bed_MA])
-        x = integrate.rk4_interval(self._p, self._x, h, self.rk4_substep, tau, reaction)
+        try:
+            with np.errstate(all="ignore"):  # overflow is reported below, not as a numpy warning
+                x = integrate.rk4_interval(self._p, self._x, h, self.rk4_substep, tau, reaction)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            # The physics checks every RK4 stage: a stage that is non-finite or singular is divergence.
+            return self._discard(f"Athlete: diverging state: RK4 from t = {t!r} s with h = {h!r} s "
+                                 f"became not finite or singular ({exc}); state kept at t = {t!r} s")
         problem = self._divergence(x, t + h)
         if problem is not None:
             return self._discard(problem + f" (step from t = {t!r} s, h = {h!r} s; state kept at t = {t!r} s)")
@@ -184,8 +194,12 @@ class AthleteSlave(Fmi2Slave):
         return None
 
     def _discard(self, message):
-        self.log(message, Fmi2Status.discard)
+        self._log(message, Fmi2Status.discard)
         return False
+
+    def _log(self, message, status):
+        # The FMI logger treats the message as a printf format: a literal % must be doubled.
+        self.log(message.replace("%", "%%"), status)
 
     def _update_outputs(self):
         p, q, qd = self._p, self._x[:9], self._x[9:]

@@ -77,7 +77,7 @@ class BedSlave(Fmi2Slave):
                 self._bad.pop(name, None)
         else:
             self._bad[name] = value
-            self.log(f"Bed: input {name} = {value} at t = {self._time!r} s is not finite; the outputs "
+            self._log(f"Bed: input {name} = {value} at t = {self._time!r} s is not finite; the outputs "
                      "are NaN and the next doStep will be discarded", Fmi2Status.error)
 
     def _set_parameter(self, name, value):
@@ -85,7 +85,7 @@ class BedSlave(Fmi2Slave):
         setattr(self, name, value)
         if self._initialized:
             self._bad[name] = value
-            self.log(f"Bed: parameter {name} = {value} is fixed and cannot change after initialization "
+            self._log(f"Bed: parameter {name} = {value} is fixed and cannot change after initialization "
                      f"(set at t = {self._time!r} s); the next doStep will be discarded", Fmi2Status.error)
         else:
             self._build()
@@ -110,7 +110,7 @@ class BedSlave(Fmi2Slave):
             self.bed_Rx = self.bed_Ry = self.bed_MA = self.deflection = math.nan
             self.in_contact = False
             if not self._bad and self._fault is None:  # those were logged when they happened
-                self.log(f"Bed: outputs at t = {self._time!r} s failed: {type(exc).__name__}: {exc}",
+                self._log(f"Bed: outputs at t = {self._time!r} s failed: {type(exc).__name__}: {exc}",
                          Fmi2Status.error)
 
     # --- FMI life cycle --------------------------------------------------------------------
@@ -134,13 +134,13 @@ class BedSlave(Fmi2Slave):
         self._build()
         self._initialized = True
         if self._fault is not None:
-            self.log(self._fault, Fmi2Status.error)
+            self._log(self._fault, Fmi2Status.error)
 
     def do_step(self, current_time, step_size):
         try:
             return self._do_step(current_time, step_size)
         except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
-            self.log(f"Bed: doStep from t = {current_time!r} s with h = {step_size!r} s failed: "
+            self._log(f"Bed: doStep from t = {current_time!r} s with h = {step_size!r} s failed: "
                      f"{type(exc).__name__}: {exc}", Fmi2Status.error)
             return False
 
@@ -164,8 +164,12 @@ class BedSlave(Fmi2Slave):
         return True
 
     def _discard(self, message):
-        self.log(message, Fmi2Status.discard)
+        self._log(message, Fmi2Status.discard)
         return False
+
+    def _log(self, message, status):
+        # The FMI logger treats the message as a printf format: a literal % must be doubled.
+        self.log(message.replace("%", "%%"), status)
 
     # --- FMU state: registered values plus the touchdown point and the time ----------------
     def _get_fmu_state(self):
