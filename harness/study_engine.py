@@ -286,3 +286,26 @@ def simulate_direct(setup, torque, breaks=()):
     else:
         tt, xx, ry = np.array([setup.t0]), setup.x0[None, :], np.zeros(1)
     return Trajectory(t=tt, q=xx[:, :9], qd=xx[:, 9:], Ry=ry, failed=failed, message=message)
+
+
+def takeoff_setup(body=None, engine="direct", options=None, fmus=None, t_end=2.0):
+    """A self-contained setup (no recording): the body leaves the bed rising at 6 m/s, turning at 5.2 rad/s.
+
+    Arms up, legs straight, ankle 0.01 m above the bed at t0 = 0; made-up torques (hip -40 sin, shoulder
+    10 sin over the first 1.2 s [N m], elbow 5 N m). For tests and the benchmark when no recording is at hand.
+    """
+    from somersault_physics.body import load_body
+
+    from .paths import DEFAULT_BODY
+    body = body or load_body(DEFAULT_BODY)
+    p = model.params_from_body(body)
+    q0 = np.array([0.0, 0.0, math.pi, 0.0, 0.0, math.pi / 2, math.pi, math.pi, math.pi])
+    q0[1] = 0.01 - model.point_position(p, q0, "ankle")[1]
+    qd0 = np.array([0.0, 6.0] + [5.2] * 7)
+    tt = np.linspace(0.0, 2.0, 81)
+    tau = np.zeros((81, 6))
+    tau[:, 0] = -40.0 * np.sin(np.pi * tt / 1.2) * (tt < 1.2)
+    tau[:, 3] = 10.0 * np.sin(2 * np.pi * tt / 1.2) * (tt < 1.2)
+    tau[:, 4] = 5.0
+    return Setup(body=body, bed=BedCoefficients(), t0=0.0, x0=np.concatenate([q0, qd0]), torque_times=tt,
+                 torque_values=tau, t_end=t_end, engine=engine, options=dict(options or {}), fmus=fmus)

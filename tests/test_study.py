@@ -26,7 +26,7 @@ from somersault_physics.body import load_body
 from harness import perturbations as pt
 from harness.paths import DEFAULT_BODY
 from harness.study import RESULTS, Run, parse_study, run_study
-from harness.study_engine import Setup, Trajectory
+from harness.study_engine import Setup, Trajectory, takeoff_setup
 from harness.study_outcomes import classify, outcomes
 from harness.study_store import COLUMNS, ResultsFile, read_results
 
@@ -308,17 +308,8 @@ def test_results_file_roundtrip_and_cut_partial_line(tmp_path):
 # Execution: local processes vs a real LocalCluster.
 
 def toy_setup(max_step=1e-3):
-    """The default body taking off from the bed, rising at 6 m/s and turning at 5.2 rad/s; torques made up."""
-    q0 = np.array([0.0, 0.0, math.pi, 0.0, 0.0, math.pi / 2, math.pi, math.pi, math.pi])
-    q0[1] = 0.01 - model.point_position(P, q0, "ankle")[1]
-    qd0 = np.array([0.0, 6.0] + [5.2] * 7)
-    tt = np.linspace(0.0, 2.0, 81)
-    tau = np.zeros((81, 6))
-    tau[:, 0] = -40.0 * np.sin(np.pi * tt / 1.2) * (tt < 1.2)
-    tau[:, 3] = 10.0 * np.sin(2 * np.pi * tt / 1.2) * (tt < 1.2)
-    tau[:, 4] = 5.0
-    return Setup(body=BODY, bed=BedCoefficients(), t0=0.0, x0=np.concatenate([q0, qd0]), torque_times=tt,
-                 torque_values=tau, t_end=2.0, engine="direct", options={"max_step": max_step})
+    """The take-off setup on the direct engine; max_step 1 ms makes a run last ~0.5-1 s (time to kill a worker)."""
+    return takeoff_setup(BODY, options={"max_step": max_step})
 
 
 SIX = parse_study({"name": "six", "runs": [
@@ -438,3 +429,49 @@ def test_figures_are_written(tmp_path, local_results):
     assert factor({"gain": {"hip": 0.9}}) == ("gain", "hip", 0.9)
     assert factor(pt.normalize({"shift": {"all": 0.02}})) == ("shift", "all", 0.02)
     assert factor(pt.normalize({"shift": {"all": 0.02}, "gain": {"hip": 0.9}})) is None
+
+
+# ---------------------------------------------------------------------------------------------
+# The FMU engine: the FMU files travel as bytes; a failed FMU step is a "failed" row with its message.
+
+def _fmu_setup():
+    from harness.paths import ATHLETE_FMU, BED_FMU
+    from harness.study_engine import FmuBundle
+    if not (ATHLETE_FMU.exists() and BED_FMU.exists()):
+        pytest.skip("build/Athlete.fmu and build/Bed.fmu not built (./build.sh)")
+    return takeoff_setup(BODY, engine="fmu", options={"step": 1e-3}, t_end=1.5,
+                         fmus=FmuBundle.from_files(ATHLETE_FMU, BED_FMU))
+
+
+def test_fmu_bundle_unpacks_into_a_temporary_directory():
+    import tempfile
+    from harness.paths import ATHLETE_FMU
+    setup = _fmu_setup()
+    a, b = setup.fmus.paths()
+    assert a.read_bytes() == ATHLETE_FMU.read_bytes() and a.parent == b.parent
+    assert str(a).startswith(tempfile.gettempdir()) and a.parent != ATHLETE_FMU.parent
+    assert setup.fmus.paths() == (a, b)  # once per process
+
+
+FMU_RUNS = parse_study({"runs": [{"label": "nominal"}, {"gain": {"hip": 0.9}}, {"gain": {"all": 20.0}}]}, "fmu")
+
+
+def test_fmu_engine_on_cluster_matches_local_and_direct(tmp_path, cluster):
+    setup = _fmu_setup()
+    run_study(FMU_RUNS, setup, tmp_path / "local", workers=1, progress=False)
+    summary = run_study(FMU_RUNS, setup, tmp_path / "dask", scheduler=cluster, progress=False)
+    assert summary["ran"] == 3 and not summary["errors"]
+    local, dask = read_results(tmp_path / "local" / RESULTS), read_results(tmp_path / "dask" / RESULTS)
+    _same_rows(local, dask)
+    blown = dask[pt.run_id({"gain": {"all": 20.0}})]
+    # 20 x the torques: the athlete spins up past the FMU's divergence bound within the first second
+    assert blown["class"] == "failed" and blown["message"].startswith("Athlete: fmi2DoStep failed")
+    direct = run_study(FMU_RUNS, replace(setup, engine="direct", options={"rtol": 1e-9, "atol": 1e-9}, fmus=None),
+                       tmp_path / "direct", workers=1, progress=False)
+    assert direct["ran"] == 3
+    ref = read_results(tmp_path / "direct" / RESULTS)
+    for rid in (pt.run_id({}), pt.run_id({"gain": {"hip": 0.9}})):
+        # same physics; the master's midpoint coupling at a 1 ms step is second order: ~1e-6 rad, 1e-7 s
+        # measured on the take-off setup, so 1e-4 rad and 1e-5 s bound the coupling error with margin
+        assert dask[rid]["rotation_rad"] == pytest.approx(ref[rid]["rotation_rad"], abs=1e-4)
+        assert dask[rid]["landing_time_s"] == pytest.approx(ref[rid]["landing_time_s"], abs=1e-5)

@@ -1,0 +1,89 @@
+"""Benchmark of control-error studies: runs per minute, local processes and a Dask LocalCluster.
+
+The study is a hip-gain sweep (0.9 .. 1.1) of the back somersault in pike (data/recordings/back_pike,
+truth torques) on the FMU engine when the recording and the FMUs are there, else of the
+self-contained take-off setup (study_engine.takeoff_setup) on the direct engine; the note says which.
+Each configuration runs the same study from scratch into a temporary directory; the time is the
+whole study (pool start and the results file included, the cluster's start not). The 1- and
+2-worker measurements alternate and each is the best of the repeats, so the ratio is measured in
+one run of the benchmark on a shared machine. Target (issue 8): speed-up from 1 to 2 workers >= 1.7.
+"""
+
+import tempfile
+import time
+from pathlib import Path
+
+from .paths import ATHLETE_FMU, BED_FMU, RECORDINGS
+from .study import parse_study, run_study
+from .study_engine import FmuBundle, takeoff_setup
+
+TARGET_SPEEDUP = 1.7
+
+
+def _case(n_runs):
+    """(study, setup, description)."""
+    study = parse_study({"name": "bench", "grids": [{"axes": {"gain.hip": {"from": 0.9, "to": 1.1, "num": n_runs}}}]},
+                        "bench")
+    rec = RECORDINGS / "back_pike"
+    if (rec / "truth_torques.csv").exists() and ATHLETE_FMU.exists() and BED_FMU.exists():
+        from .study import load_setup
+        try:
+            return study, load_setup(rec, study, engine="fmu"), "back_pike, FMU engine (1 ms step)"
+        except ValueError:
+            pass
+    if ATHLETE_FMU.exists() and BED_FMU.exists():
+        setup = takeoff_setup(engine="fmu", options={"step": 1e-3}, fmus=FmuBundle.from_files(ATHLETE_FMU, BED_FMU),
+                              t_end=1.5)
+        return study, setup, "take-off setup, FMU engine (1 ms step, 1.5 s)"
+    return study, takeoff_setup(options={"max_step": 1e-3}), "take-off setup, direct engine"
+
+
+def _timed(study, setup, **kw):
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        summary = run_study(study, setup, Path(d), progress=False, **kw)
+        dt = time.perf_counter() - t0
+    if summary["errors"] or summary["ran"] != len(study.runs):
+        raise RuntimeError(f"benchmark study did not finish: {summary}")
+    return dt
+
+
+def run(quick=False):
+    """Rows (area, quantity, value, unit, target, met, note) of the study benchmark."""
+    from distributed import Client, LocalCluster
+
+    n_runs, repeats = (6, 1) if quick else (12, 2)
+    study, setup, what = _case(n_runs)
+    best = {}
+
+    def keep(name, dt):
+        best[name] = min(best.get(name, float("inf")), dt)
+
+    for _ in range(repeats):
+        for w in (1, 2):
+            keep(f"local{w}", _timed(study, setup, workers=w))
+    for w in (1, 2):
+        with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None,
+                          silence_logs=40) as lc, Client(lc) as client:
+            _timed(study, setup, scheduler=client)  # warm-up: imports on the workers
+            for _ in range(repeats):
+                keep(f"dask{w}", _timed(study, setup, scheduler=client))
+    per_min = {k: n_runs / v * 60.0 for k, v in best.items()}
+    note = f"{n_runs} runs of {what}; best of {repeats}"
+    rows = []
+    for key, label in (("local1", "local, 1 process"), ("local2", "local, 2 processes"),
+                       ("dask1", "Dask LocalCluster, 1 worker"), ("dask2", "Dask LocalCluster, 2 workers")):
+        rows.append(dict(area="study", quantity=f"runs per minute, {label}", value=round(per_min[key], 2),
+                         unit="runs/min", target="", met=None, note=note))
+    for kind, label in (("dask", "Dask LocalCluster"), ("local", "local processes")):
+        s = best[f"{kind}1"] / best[f"{kind}2"]
+        rows.append(dict(area="study", quantity=f"speed-up 1 -> 2 workers, {label}", value=round(s, 3), unit="x",
+                         target=f">= {TARGET_SPEEDUP}", met=bool(s >= TARGET_SPEEDUP), note=note))
+    return rows
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+    for row in run("--quick" in sys.argv):
+        print(json.dumps(row))
