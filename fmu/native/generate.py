@@ -16,6 +16,7 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from somersault_physics import __version__, interface
+from somersault_physics.model import COORDINATES, RATES
 
 HERE = Path(__file__).resolve().parent
 GENERATOR = "fmu/native/generate.py"
@@ -24,14 +25,56 @@ GENERATOR = "fmu/native/generate.py"
 # fmu/athlete_fmu.py and fmu/bed_fmu.py; the test compares both modelDescriptions.
 TUNABLE = {"Athlete": ("rk4_substep", "max_speed", "max_rate"), "Bed": ()}
 BOOLEANS = ("in_contact",)
-# ModelStructure/Outputs: the Athlete's outputs depend on its state only; each Bed output on
-# exactly the inputs that enter its formula (DESIGN.md bed law).
-OUTPUT_DEPENDENCIES = {
-    "Athlete": None,  # every output: dependencies=""
-    "Bed": {"bed_Rx": ("ankle_x", "ankle_vx"), "bed_Ry": ("ankle_y", "ankle_vy"),
-            "bed_MA": ("ankle_y", "phi_foot", "w_foot"), "in_contact": ("ankle_y",),
-            "deflection": ("ankle_y",)},
+# ModelStructure, as fmu/build_fmus.py writes it for the pythonfmu FMUs (a test compares them).
+# Outputs: the Athlete's depend on its state only (no direct feedthrough); each Bed output on the
+# inputs of its formula in the bed law. Contact is ankle_y < surface_y, so every Bed output depends
+# on ankle_y; Rx on dx = ankle_x - touchdown x (the touchdown point is discrete state) and dx'.
+BED_OUTPUT_INPUTS = {
+    "bed_Rx": ("ankle_x", "ankle_y", "ankle_vx"),
+    "bed_Ry": ("ankle_y", "ankle_vy"),
+    "bed_MA": ("ankle_y", "phi_foot", "w_foot"),
+    "in_contact": ("ankle_y",),
+    "deflection": ("ankle_y",),
 }
+BED_OUTPUT_PARAMETERS = {
+    "bed_Rx": ("kx", "cx", "surface_y"),
+    "bed_Ry": ("ky2", "ky1", "cy2", "cy1", "surface_y"),
+    "bed_MA": ("ktheta_slope", "ktheta_offset", "c_theta", "surface_y"),
+    "in_contact": ("surface_y",),
+    "deflection": ("surface_y",),
+}
+BODY_FIELDS = ("mass", "inertia", "com", "length", "shoulder", "neck")
+
+
+def _athlete_initial_dependencies():
+    """Athlete outputs in Initialization Mode on the parameters (structural, from model.py)."""
+    body = [e[0] for e in interface.ATHLETE if e[1] == "parameter" and "_" in e[0]
+            and e[0].split("_")[-1] in BODY_FIELDS]
+    no_inertia = [n for n in body if not n.endswith("_inertia")]
+    angles = [f"{c}_start" for c in COORDINATES[2:]]
+    rates = [f"{r}_start" for r in RATES[2:]]
+    legs = ["phi_thigh_start", "phi_shank_start", "thigh_length", "shank_length"]
+    deps = {c: (f"{c}_start",) for c in COORDINATES + RATES}
+    deps["ankle_x"] = ("x_hip_start", *legs)
+    deps["ankle_y"] = ("y_hip_start", *legs)
+    deps["ankle_vx"] = ("vx_hip_start", *legs, "w_thigh_start", "w_shank_start")
+    deps["ankle_vy"] = ("vy_hip_start", *legs, "w_thigh_start", "w_shank_start")
+    deps["com_x"] = ("x_hip_start", *angles, *no_inertia)
+    deps["com_y"] = ("y_hip_start", *angles, *no_inertia)
+    deps["angular_momentum"] = (*angles, *rates, *body)
+    deps["energy"] = ("y_hip_start", *angles, "vx_hip_start", "vy_hip_start", *rates, *body, "g")
+    return deps
+
+
+def dependencies(model):
+    """(outputs, initial): {output: names it depends on} at communication points and at initialization."""
+    if model == "Athlete":
+        outputs = {e[0]: () for e in interface.ATHLETE if e[1] == "output"}
+        return outputs, _athlete_initial_dependencies()
+    initial = {k: BED_OUTPUT_INPUTS[k] + BED_OUTPUT_PARAMETERS[k] for k in BED_OUTPUT_INPUTS}
+    return dict(BED_OUTPUT_INPUTS), initial
+
+
 # Source files of each FMU, in compile order (all in sources/).
 SOURCES = {"Athlete": ("fmi2_slave.c", "athlete.c"), "Bed": ("fmi2_slave.c", "bed.c")}
 HEADERS = ("slave.h", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
@@ -141,24 +184,18 @@ def model_description(model):
             inner += f' start="{_start_text(v)}"'
         lines += [f'    <!-- index {i + 1} -->', f'    <ScalarVariable {attrs}>',
                   f'      <{v["type"]}{inner}/>', '    </ScalarVariable>']
-    lines += ['  </ModelVariables>', '  <ModelStructure>', '    <Outputs>']
-    deps = OUTPUT_DEPENDENCIES[model]
-    outputs = [v for v in vs if v["causality"] == "output"]
-    if deps is not None and set(deps) != {v["name"] for v in outputs}:
-        raise ValueError(f"{model}: OUTPUT_DEPENDENCIES must name exactly the outputs")
-    for v in outputs:
-        names = () if deps is None else deps[v["name"]]
-        lines.append(f'      <Unknown index="{index[v["name"]]}" '
-                     f'dependencies="{" ".join(str(index[n]) for n in sorted(names, key=index.get))}"/>')
-    lines += ['    </Outputs>', '    <InitialUnknowns>']
-    # In initialization mode the outputs also depend on the parameters (initial="exact"): the
-    # Athlete's on the body, g and the *_start values; the Bed's on its coefficients.
-    params = [v["name"] for v in vs if v["causality"] == "parameter" and v["variability"] == "fixed"]
-    for v in outputs:
-        names = set(params) | set(() if deps is None else deps[v["name"]])
-        lines.append(f'      <Unknown index="{index[v["name"]]}" '
-                     f'dependencies="{" ".join(str(index[n]) for n in sorted(names, key=index.get))}"/>')
-    lines += ['    </InitialUnknowns>', '  </ModelStructure>', '</fmiModelDescription>', '']
+    lines += ['  </ModelVariables>', '  <ModelStructure>']
+    outputs, initial = dependencies(model)
+    names = [v["name"] for v in vs if v["causality"] == "output"]
+    if set(outputs) != set(names) or set(initial) != set(names):
+        raise ValueError(f"{model}: the dependency tables must name exactly the outputs {names}")
+    for element, deps in (("Outputs", outputs), ("InitialUnknowns", initial)):
+        lines.append(f'    <{element}>')
+        for name in names:
+            listed = " ".join(str(index[d]) for d in sorted(deps[name], key=index.get))
+            lines.append(f'      <Unknown index="{index[name]}" dependencies="{listed}"/>')
+        lines.append(f'    </{element}>')
+    lines += ['  </ModelStructure>', '</fmiModelDescription>', '']
     return "\n".join(lines)
 
 

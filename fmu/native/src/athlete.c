@@ -70,15 +70,16 @@ static const Inside INSIDE[] = {
     {"upper_arm", "length", VR_upper_arm_com, VR_upper_arm_length},
 };
 
+/* Messages as somersault_physics.body.check_segments words them, with the FMU variable names
+ * (thigh_com, not thigh.com), as fmu/athlete_slave.py reports them. */
 static int athlete_check_parameters(const double *v, char *msg, size_t len)
 {
-    const char *where = "Athlete parameters";
     char a[32], b[32];
     for (int i = 0; i < N_FIELDS; i++) {
         double value = v[FIELDS[i].vr];
         if (!isfinite(value) || value <= 0.0) {
             slave_format_double(a, sizeof a, value);
-            snprintf(msg, len, "%s: %s.%s = %s must be positive and finite [%s]", where, FIELDS[i].segment,
+            snprintf(msg, len, "%s_%s = %s must be positive and finite [%s]", FIELDS[i].segment,
                      FIELDS[i].field, a, athlete_units[FIELDS[i].vr]);
             return 1;
         }
@@ -90,8 +91,8 @@ static int athlete_check_parameters(const double *v, char *msg, size_t len)
             if (!(v[s->com] < v[s->end_vr])) {
                 slave_format_double(a, sizeof a, v[s->com]);
                 slave_format_double(b, sizeof b, v[s->end_vr]);
-                snprintf(msg, len, "%s: %s.com = %s m must be less than %s.%s = %s m (the centre of mass "
-                         "lies inside the segment)", where, s->segment, a, s->segment, s->end, b);
+                snprintf(msg, len, "%s_com = %s m must be less than %s_%s = %s m (the centre of mass "
+                         "lies inside the segment)", s->segment, a, s->segment, s->end, b);
                 return 1;
             }
         }
@@ -99,8 +100,8 @@ static int athlete_check_parameters(const double *v, char *msg, size_t len)
     if (!(v[VR_trunk_shoulder] <= v[VR_trunk_neck])) {
         slave_format_double(a, sizeof a, v[VR_trunk_shoulder]);
         slave_format_double(b, sizeof b, v[VR_trunk_neck]);
-        snprintf(msg, len, "%s: trunk.shoulder = %s m must not exceed trunk.neck = %s m (the shoulders lie "
-                 "between the hip and the neck joint)", where, a, b);
+        snprintf(msg, len, "trunk_shoulder = %s m must not exceed trunk_neck = %s m (the shoulders lie "
+                 "between the hip and the neck joint)", a, b);
         return 1;
     }
     if (!isfinite(v[VR_g])) {
@@ -259,19 +260,42 @@ static void rhs(const AthleteX *p, const double *y, const double *tau, const dou
     accelerations(p, y, y + NQ, tau, R, dy + NQ);
 }
 
-/* One classical RK4 step of h [s], inputs held (somersault_physics.integrate.rk4_step). */
-static void rk4_step(const AthleteX *p, double *y, double h, const double *tau, const double *R)
+/* A stage state that is not finite: 1 with "q must be finite, but q[i] = nan" in msg (the words of
+ * somersault_physics.checks, which the Python physics raises for each RK4 stage), else 0. */
+static int stage_not_finite(const double *y, char *msg, size_t len)
+{
+    char a[32];
+    for (int part = 0; part < 2; part++)
+        for (int i = 0; i < NQ; i++)
+            if (!isfinite(y[part * NQ + i])) {
+                const char *name = part ? "qd" : "q";
+                slave_format_double(a, sizeof a, y[part * NQ + i]);
+                snprintf(msg, len, "%s must be finite, but %s[%d] = %s", name, name, i, a);
+                return 1;
+            }
+    return 0;
+}
+
+/* One classical RK4 step of h [s], inputs held (somersault_physics.integrate.rk4_step); 1 with a
+ * message if a stage is not finite (y is then unchanged), else 0. */
+static int rk4_step(const AthleteX *p, double *y, double h, const double *tau, const double *R,
+                    char *msg, size_t len)
 {
     double k1[2 * NQ], k2[2 * NQ], k3[2 * NQ], k4[2 * NQ], z[2 * NQ];
     const double hh = 0.5 * h, h6 = h / 6.0;
+    if (stage_not_finite(y, msg, len)) return 1;
     rhs(p, y, tau, R, k1);
     for (int i = 0; i < 2 * NQ; i++) z[i] = y[i] + hh * k1[i];
+    if (stage_not_finite(z, msg, len)) return 1;
     rhs(p, z, tau, R, k2);
     for (int i = 0; i < 2 * NQ; i++) z[i] = y[i] + hh * k2[i];
+    if (stage_not_finite(z, msg, len)) return 1;
     rhs(p, z, tau, R, k3);
     for (int i = 0; i < 2 * NQ; i++) z[i] = y[i] + h * k3[i];
+    if (stage_not_finite(z, msg, len)) return 1;
     rhs(p, z, tau, R, k4);
     for (int i = 0; i < 2 * NQ; i++) y[i] = y[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    return 0;
 }
 
 /* Largest number of RK4 sub-steps in one doStep: beyond it the step is refused, not run for hours. */
@@ -281,7 +305,7 @@ static int athlete_do_step(const double *v, void *x, double t, double h, char *m
 {
     AthleteX *p = (AthleteX *)x;
     double tau[6], R[3], y[2 * NQ], n_real, hs, speed, worst = 0.0;
-    char te[32], a[32];
+    char te[32], a[32], t0[32], hh[32], stage[160], kept[160];
     long n;
     int iw = -1;
     for (int j = 0; j < 6; j++) tau[j] = v[TAU_VR[j]];
@@ -299,27 +323,35 @@ static int athlete_do_step(const double *v, void *x, double t, double h, char *m
     n = n_real < 1.0 ? 1 : (long)n_real;
     hs = h / (double)n;
     memcpy(y, p->y, sizeof y);
-    for (long i = 0; i < n; i++) rk4_step(p, y, hs, tau, R);
+    slave_format_double(t0, sizeof t0, t);
+    slave_format_double(hh, sizeof hh, h);
+    for (long i = 0; i < n; i++)
+        if (rk4_step(p, y, hs, tau, R, stage, sizeof stage)) {
+            snprintf(msg, len, "diverging state: RK4 from t = %s s with h = %s s became not finite or "
+                     "singular (%s); state kept at t = %s s", t0, hh, stage, t0);
+            return 1;
+        }
     /* divergence: a non-finite state, the hip too fast, or a segment spinning too fast */
     slave_format_double(te, sizeof te, t + h);
+    snprintf(kept, sizeof kept, " (step from t = %s s, h = %s s; state kept at t = %s s)", t0, hh, t0);
     for (int i = 0; i < 2 * NQ; i++)
         if (!isfinite(y[i])) {
             slave_format_double(a, sizeof a, y[i]);
-            snprintf(msg, len, "diverging state: %s = %s at t = %s s is not finite",
-                     athlete_names[i < NQ ? Q_VR[i] : QD_VR[i - NQ]], a, te);
+            snprintf(msg, len, "diverging state: %s = %s at t = %s s is not finite%s",
+                     athlete_names[i < NQ ? Q_VR[i] : QD_VR[i - NQ]], a, te, kept);
             return 1;
         }
     speed = hypot(y[NQ], y[NQ + 1]);
     if (speed > v[VR_max_speed]) {
         snprintf(msg, len, "diverging state: hip speed |(vx_hip, vy_hip)| = %.6g m/s at t = %s s exceeds "
-                 "max_speed = %g m/s", speed, te, v[VR_max_speed]);
+                 "max_speed = %g m/s%s", speed, te, v[VR_max_speed], kept);
         return 1;
     }
     for (int j = 0; j < NS; j++)
         if (fabs(y[NQ + 2 + j]) > worst || iw < 0) { worst = fabs(y[NQ + 2 + j]); iw = j; }
     if (worst > v[VR_max_rate]) {
-        snprintf(msg, len, "diverging state: %s = %.6g rad/s at t = %s s exceeds max_rate = %g rad/s",
-                 athlete_names[QD_VR[2 + iw]], y[NQ + 2 + iw], te, v[VR_max_rate]);
+        snprintf(msg, len, "diverging state: %s = %.6g rad/s at t = %s s exceeds max_rate = %g rad/s%s",
+                 athlete_names[QD_VR[2 + iw]], y[NQ + 2 + iw], te, v[VR_max_rate], kept);
         return 1;
     }
     memcpy(p->y, y, sizeof y);
@@ -385,7 +417,7 @@ static void athlete_outputs(double *v, const void *x)
 const ModelDef MODEL = {
     ATHLETE_IDENTIFIER, ATHLETE_GUID, ATHLETE_N_VARS, athlete_names, athlete_units, athlete_types,
     athlete_causality, athlete_tunable, athlete_start, sizeof(AthleteX),
-    "inputs must be finite; rk4_substep, max_speed, max_rate > 0",
+    "inputs must be finite; rk4_substep, max_speed, max_rate > 0", 0,
     athlete_parameter_problem, athlete_check_parameters, athlete_initialize, athlete_outputs,
     athlete_do_step,
 };

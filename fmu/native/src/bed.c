@@ -125,6 +125,7 @@ static int bed_do_step(const double *v, void *x, double t, double h, char *msg, 
 
 const ModelDef MODEL = {
     BED_IDENTIFIER, BED_GUID, BED_N_VARS, bed_names, bed_units, bed_types, bed_causality, bed_tunable,
-    bed_start, sizeof(BedX), "inputs must be finite", bed_parameter_problem, bed_check_parameters,
+    bed_start, sizeof(BedX), "inputs must be finite; parameters are fixed after initialization", 1,
+    bed_parameter_problem, bed_check_parameters,
     bed_initialize, bed_outputs, bed_do_step,
 };

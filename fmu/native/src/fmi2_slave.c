@@ -53,16 +53,44 @@ typedef struct {
 
 void slave_format_double(char *buf, size_t len, double value)
 {
+    char e[40], digits[24], out[64];
+    int p, n = 0, exp10, k = 0;
+    const char *c;
     if (isnan(value)) { snprintf(buf, len, "nan"); return; }
     if (isinf(value)) { snprintf(buf, len, value > 0 ? "inf" : "-inf"); return; }
-    for (int p = 1; p <= 17; p++) {
-        snprintf(buf, len, "%.*g", p, value);
-        if (strtod(buf, NULL) == value) break;
+    /* the fewest significant digits that read back exactly */
+    for (p = 0; p < 17; p++) {
+        snprintf(e, sizeof e, "%.*e", p, value);
+        if (strtod(e, NULL) == value) break;
     }
-    if (!strpbrk(buf, ".e")) {  /* "1" -> "1.0" as Python prints a float */
-        size_t n = strlen(buf);
-        if (n + 2 < len) { buf[n] = '.'; buf[n + 1] = '0'; buf[n + 2] = '\0'; }
+    for (c = e; *c && *c != 'e'; c++)
+        if (*c >= '0' && *c <= '9') digits[n++] = *c;
+    digits[n] = '\0';
+    exp10 = atoi(c + 1);
+    while (n > 1 && digits[n - 1] == '0') digits[--n] = '\0';
+    if (value < 0 || (value == 0 && signbit(value))) out[k++] = '-';
+    if (exp10 >= -4 && exp10 < 16) {  /* Python's repr: positional in this range */
+        if (exp10 >= 0) {
+            for (int i = 0; i <= exp10; i++) out[k++] = i < n ? digits[i] : '0';
+            out[k++] = '.';
+            if (n > exp10 + 1) for (int i = exp10 + 1; i < n; i++) out[k++] = digits[i];
+            else out[k++] = '0';
+        } else {
+            out[k++] = '0';
+            out[k++] = '.';
+            for (int i = 0; i < -exp10 - 1; i++) out[k++] = '0';
+            for (int i = 0; i < n; i++) out[k++] = digits[i];
+        }
+        out[k] = '\0';
+    } else {
+        out[k++] = digits[0];
+        if (n > 1) {
+            out[k++] = '.';
+            for (int i = 1; i < n; i++) out[k++] = digits[i];
+        }
+        snprintf(out + k, sizeof out - k, "e%c%02d", exp10 < 0 ? '-' : '+', exp10 < 0 ? -exp10 : exp10);
     }
+    snprintf(buf, len, "%s", out);
 }
 
 static const char *category_of(fmi2Status status)
@@ -120,10 +148,21 @@ static void reset_data(Data *d)
 /* Bring the outputs up to date: before initialization from the *_start values. */
 static void refresh(Data *d)
 {
+    char msg[SLAVE_MSG_LEN];
+    int fault = 0;
     if (!d->dirty) return;
-    if (!d->initialized) MODEL.initialize(d->v, d->x.bytes);
-    MODEL.outputs(d->v, d->x.bytes);
     d->dirty = 0;
+    if (!d->initialized) MODEL.initialize(d->v, d->x.bytes);
+    if (MODEL.nan_outputs_on_fault) {
+        fault = d->initialized ? d->has_fault : MODEL.check_parameters(d->v, msg, sizeof msg);
+        for (int i = 0; i < MODEL.n_vars && !fault; i++) fault = d->bad[i];
+    }
+    if (!fault) {
+        MODEL.outputs(d->v, d->x.bytes);
+        return;
+    }
+    for (int i = 0; i < MODEL.n_vars; i++)
+        if (MODEL.causality[i] == CA_OUTPUT) d->v[i] = MODEL.types[i] == VT_REAL ? NAN : 0.0;
 }
 
 static int check_vr(const Instance *inst, const char *func, fmi2ValueReference vr, int type)
@@ -338,8 +377,9 @@ static fmi2Status set_one(Instance *inst, const char *func, fmi2ValueReference v
             d->bad[vr] = 0;
         } else {
             d->bad[vr] = 1;
-            logf_(inst, fmi2Error, "%s: input %s = %s at t = %s s is not finite; the next doStep will "
-                  "be discarded", MODEL.identifier, MODEL.names[vr], val, t);
+            logf_(inst, fmi2Error, "%s: input %s = %s at t = %s s is not finite; %sthe next doStep will "
+                  "be discarded", MODEL.identifier, MODEL.names[vr], val, t,
+                  MODEL.nan_outputs_on_fault ? "the outputs are NaN and " : "");
         }
         return fmi2OK;
     }
@@ -449,8 +489,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         return discard(inst, msg);
     }
     if (MODEL.do_step(d->v, d->x.bytes, tc, hs, model_msg, sizeof model_msg)) {
-        snprintf(msg, sizeof msg, "%s: %s (step from t = %s s, h = %s s; state kept at t = %s s)",
-                 MODEL.identifier, model_msg, t, h, t);
+        snprintf(msg, sizeof msg, "%s: %s", MODEL.identifier, model_msg);
         return discard(inst, msg);
     }
     d->time = tc + hs;

@@ -26,6 +26,9 @@ typedef struct ModelDef {
     const double *start;
     size_t x_bytes;                   /* size of the model state block */
     const char *legal;                /* what legal values are, for the doStep message */
+    int nan_outputs_on_fault;         /* 1: outputs are NaN (Booleans false) while an input is
+                                       * non-finite or the parameters are impossible (direct
+                                       * feedthrough: the Bed); 0: outputs follow the state */
     /* A problem of one parameter value on its own (finiteness is checked by the layer): 0 if
      * none, else 1 with "name = value must be ..." in msg. The set is checked whole later. */
     int (*parameter_problem)(int vr, double value, char *msg, size_t len);
@@ -36,7 +39,8 @@ typedef struct ModelDef {
     /* Compute every output into v from the state x and the inputs in v. */
     void (*outputs)(double *v, const void *x);
     /* Advance x over [t, t + h] with the inputs in v held; 0 on success, else 1 with a message in
-     * msg and x unchanged. The layer has checked the step, the time and that inputs are finite. */
+     * msg (naming the variable, the value and the time; the layer prefixes the model name) and x
+     * unchanged. The layer has checked the step, the time and that inputs are finite. */
     int (*do_step)(const double *v, void *x, double t, double h, char *msg, size_t len);
 } ModelDef;
 
