@@ -24,6 +24,12 @@ TUNABLE = ("rk4_substep", "max_speed", "max_rate")  # may change between steps; 
 # Relative slack on "the communication point continues the last one": a master on the grid
 # t0 + n h and one that adds h each step differ by a few ulp, never by 1e-9 of the time.
 TIME_SLACK = 1e-9
+STATE_NAMES = model.COORDINATES + model.RATES
+TAU_NAMES = tuple(f"tau_{j}" for j in model.JOINTS)
+# Outputs computed from the state on first read after a step, in groups computed together.
+DERIVED_GROUPS = {"ankle": ("ankle_x", "ankle_y", "ankle_vx", "ankle_vy"), "com": ("com_x", "com_y"),
+                  "angular_momentum": ("angular_momentum",), "energy": ("energy",)}
+DERIVED_OF = {n: g for g, names in DERIVED_GROUPS.items() for n in names}
 
 
 class AthleteSlave(Fmi2Slave):
@@ -45,6 +51,7 @@ class AthleteSlave(Fmi2Slave):
         self._p = None           # model.Params of the current body
         self._x = np.zeros(18)
         self._dirty = True       # parameters changed since the outputs were computed
+        self._stale_groups = set(DERIVED_GROUPS)  # derived outputs not yet computed for this state
         self._initialized = False
         for name, causality, unit, desc, start in interface.ATHLETE:
             if causality == "parameter":
@@ -61,10 +68,11 @@ class AthleteSlave(Fmi2Slave):
                     description=desc, setter=lambda v, n=name: self._set_input(n, v)))
             else:
                 setattr(self, name, 0.0)
+                getter = (lambda n=name: self._get_derived(n)) if name in DERIVED_OF else \
+                    (lambda n=name: self._get_output(n))
                 self.register_variable(Real(
                     name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                    initial=Fmi2Initial.calculated, description=desc,
-                    getter=lambda n=name: self._get_output(n)))
+                    initial=Fmi2Initial.calculated, description=desc, getter=getter))
         self._initialize_state()
 
     # --- setters and getters -------------------------------------------------------------
@@ -126,11 +134,12 @@ class AthleteSlave(Fmi2Slave):
         self._fault = None
         try:
             values = {n: getattr(self, n) for n in self._params}
+            self._x = np.array([values[f"{n}_start"] for n in STATE_NAMES])
+            self._time = self._t0
+            self._p = None
+            self._update_outputs()
             body = Body.from_parameters(values, name="Athlete parameters")
             self._p = model.params_from_body(body, values["g"])
-            self._x = np.array([values[f"{n}_start"] for n in model.COORDINATES + model.RATES])
-            self._time = self._t0
-            self._update_outputs()
         except Exception as exc:  # BodyError, ValueError; anything else is reported the same way
             self._p = None
             # Body errors say "thigh.com"; the FMU variable is thigh_com.
@@ -159,7 +168,7 @@ class AthleteSlave(Fmi2Slave):
         if not abs(t - self._time) <= TIME_SLACK * max(1.0, abs(self._time)):
             return self._discard(f"Athlete: expected currentCommunicationPoint = {self._time!r} s "
                                  f"but was {t!r} s (a step must continue the last one)")
-        tau = np.array([getattr(self, f"tau_{j}") for j in model.JOINTS])
+        tau = np.array([getattr(self, n) for n in TAU_NAMES])
         reaction = np.array([self.bed_Rx, self.bed_Ry, self.bed_MA])
         try:
             with np.errstate(all="ignore"):  # overflow is reported below, not as a numpy warning
@@ -168,29 +177,29 @@ class AthleteSlave(Fmi2Slave):
             # The physics checks every RK4 stage: a stage that is non-finite or singular is divergence.
             return self._discard(f"Athlete: diverging state: RK4 from t = {t!r} s with h = {h!r} s "
                                  f"became not finite or singular ({exc}); state kept at t = {t!r} s")
-        problem = self._divergence(x, t + h)
+        values = x.tolist()
+        problem = self._divergence(values, t + h)
         if problem is not None:
             return self._discard(problem + f" (step from t = {t!r} s, h = {h!r} s; state kept at t = {t!r} s)")
         self._x = x
         self._time = t + h
-        self._update_outputs()
+        self._update_outputs(values)
         return True
 
     def _divergence(self, x, t_end):
-        """A message naming the diverging variable, its value and the time, or None."""
-        names = model.COORDINATES + model.RATES
-        if not np.all(np.isfinite(x)):
-            i = int(np.flatnonzero(~np.isfinite(x))[0])
-            return f"Athlete: diverging state: {names[i]} = {x[i]} at t = {t_end!r} s is not finite"
+        """A message naming the diverging variable, its value and the time, or None; x: list (18,)."""
+        for name, value in zip(STATE_NAMES, x):
+            if not math.isfinite(value):
+                return f"Athlete: diverging state: {name} = {value} at t = {t_end!r} s is not finite"
         speed = math.hypot(x[9], x[10])
         if speed > self.max_speed:
             return (f"Athlete: diverging state: hip speed |(vx_hip, vy_hip)| = {speed:.6g} m/s at "
                     f"t = {t_end!r} s exceeds max_speed = {self.max_speed:g} m/s")
-        rates = np.abs(x[11:])
-        i = int(np.argmax(rates))
-        if rates[i] > self.max_rate:
-            return (f"Athlete: diverging state: {names[11 + i]} = {x[11 + i]:.6g} rad/s at t = {t_end!r} s "
-                    f"exceeds max_rate = {self.max_rate:g} rad/s")
+        rates = x[11:]
+        fastest = max(range(7), key=lambda i: abs(rates[i]))
+        if abs(rates[fastest]) > self.max_rate:
+            return (f"Athlete: diverging state: {STATE_NAMES[11 + fastest]} = {rates[fastest]:.6g} rad/s at "
+                    f"t = {t_end!r} s exceeds max_rate = {self.max_rate:g} rad/s")
         return None
 
     def _discard(self, message):
@@ -201,18 +210,42 @@ class AthleteSlave(Fmi2Slave):
         # The FMI logger treats the message as a printf format: a literal % must be doubled.
         self.log(message.replace("%", "%%"), status)
 
-    def _update_outputs(self):
-        p, q, qd = self._p, self._x[:9], self._x[9:]
-        for name, value in zip(model.COORDINATES + model.RATES, self._x.tolist()):
+    def _update_outputs(self, values=None):
+        """Coordinates and rates now; the derived outputs on first read (most masters read a few)."""
+        for name, value in zip(STATE_NAMES, self._x.tolist() if values is None else values):
             setattr(self, name, value)
-        ankle = model.point_position(p, q, "ankle")
-        ankle_v = model.point_velocity(p, q, qd, "ankle")
-        com = model.point_position(p, q, "com")
-        self.ankle_x, self.ankle_y = float(ankle[0]), float(ankle[1])
-        self.ankle_vx, self.ankle_vy = float(ankle_v[0]), float(ankle_v[1])
-        self.com_x, self.com_y = float(com[0]), float(com[1])
-        self.angular_momentum = float(model.angular_momentum(p, q, qd))
-        self.energy = float(model.energy(p, q, qd))
+        self._stale_groups = set(DERIVED_GROUPS)
+
+    def _get_derived(self, name):
+        if self._dirty:
+            self._initialize_state()
+        group = DERIVED_OF[name]
+        if group in self._stale_groups:
+            self._stale_groups.discard(group)
+            try:
+                self._compute_group(group)
+            except Exception as exc:  # never raise out of a getter (pythonfmu: fmi2Fatal)
+                for n in DERIVED_GROUPS[group]:
+                    setattr(self, n, math.nan)
+                self._log(f"Athlete: output {name} at t = {self._time!r} s failed: {type(exc).__name__}: {exc}",
+                          Fmi2Status.error)
+        return getattr(self, name)
+
+    def _compute_group(self, group):
+        p, q, qd = self._p, self._x[:9], self._x[9:]
+        if p is None:  # impossible parameters: no body to evaluate
+            values = [math.nan] * len(DERIVED_GROUPS[group])
+        elif group == "ankle":
+            values = (model.point_position(p, q, "ankle").tolist()
+                      + model.point_velocity(p, q, qd, "ankle").tolist())
+        elif group == "com":
+            values = model.point_position(p, q, "com").tolist()
+        elif group == "angular_momentum":
+            values = [float(model.angular_momentum(p, q, qd))]
+        else:
+            values = [float(model.energy(p, q, qd))]
+        for n, v in zip(DERIVED_GROUPS[group], values):
+            setattr(self, n, v)
 
     # --- FMU state: the whole state, not only the registered variables ---------------------
     def _get_fmu_state(self):
@@ -229,5 +262,4 @@ class AthleteSlave(Fmi2Slave):
         self._initialize_state()  # rebuilds the body from the restored parameters
         self._x = np.array(state["x"], dtype=float)
         self._time = state["time"]
-        if self._p is not None:
-            self._update_outputs()
+        self._update_outputs()
