@@ -5,16 +5,21 @@ jump while positions and velocities stay continuous. A spline smoothed across th
 that jump; a spline fitted to each phase alone has its second derivative pinned to zero at the phase
 ends (natural end conditions). Here each column y(t) is fitted over the whole recording as
 
-    y(t) = s(t) + sum_k c_k (t - t_k)_+^2        (a partially linear smoothing spline)
+    y(t) = s(t) + sum_k [c_k (t - t_k)_+^2 + e_k (t - t_k)_+^3]   (a partially linear smoothing spline)
 
 where s is Reinsch's (1967) natural cubic smoothing spline with a knot at every sample (it minimises
-sum (y_i - fit_i)^2 + lam int s''(u)^2 du, u = (t - t_0)/h in samples, exactly the problem that
-scipy.interpolate.make_smoothing_spline solves) and the truncated quadratics let y'' jump by 2 c_k at
-each switch time t_k (touchdown, take-off, landing; they need not be sample times). The c_k are
-estimated together with s: c = (X^T (I - S) X)^-1 X^T (I - S) y with S the spline's hat matrix. So
-every sample serves both phases around a switch, no phase end is pinned, and the jump is kept.
-(Tried and dropped: local one-sided cubic estimates of the jump, and Gaussian-localised jump
-functions; both were less accurate on the reference motions.)
+sum (r_i - s(t_i))^2 + lam int s''(u)^2 du for r = y - jump terms, u = (t - t_0)/h in samples: exactly
+the problem that scipy.interpolate.make_smoothing_spline solves) and the truncated powers let y''
+jump by 2 c_k and y''' by 6 e_k at each switch time t_k (touchdown, take-off, landing; they need
+not be sample times). Every sample serves both phases around a switch and no phase end is pinned.
+
+The jump coefficients are those that make the join smoothest: for the chosen lam they minimise the
+sum of squared jumps of s''' at the knots within NEAR samples of a switch (a wrong jump shows as
+ringing there). Measured on the reference back pike (noise-free), this keeps the Eq. 7 residuals at
+the switches under 20 N where the penalty-optimal partially linear estimate
+c = (X^T (I - S) X)^-1 X^T (I - S) y left 1300 N (it fits the jump terms to the whole later phase).
+(Also tried and dropped: one-sided local cubic estimates of the jump, and Gaussian-localised jump
+functions; both were less accurate.)
 
 The smoothing parameter lam is chosen per column, either by generalised cross-validation (GCV,
 Wahba 1990; the default, as make_smoothing_spline does) or from a given noise level sigma by
@@ -38,7 +43,8 @@ from scipy.interpolate import CubicSpline
 
 LOG10_LAM = np.linspace(-8.0, 10.0, 37)  # coarse trial smoothing parameters, u in samples (0.5 decades)
 REFINE = np.linspace(-0.5, 0.5, 21)      # then +-0.5 decade around the best at 0.05 decades
-MIN_SIDE = 3  # samples needed on each side of a switch time to estimate its jump
+NEAR = 10     # samples on each side of a switch whose s''' jumps the jump terms minimise
+MIN_SIDE = 3  # samples needed on each side of a switch time to estimate its jumps
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,7 +52,8 @@ class SmoothFit:
     """Smoothed columns y(t) [column units] with analytic derivatives at any time t [s].
 
     spline : CubicSpline in u = (t - t0) / h, values shape (ncol,)
-    breaks : (k,) switch times [s]; jumps : (k, ncol) coefficients c_k [unit/s^2] (y'' jumps by 2 c_k)
+    breaks : (k,) switch times [s]
+    jumps : (2k, ncol) coefficients c_1..c_k [unit/s^2] (y'' jumps by 2 c_k), then e_1..e_k [unit/s^3]
     lam : (ncol,) smoothing parameters (u in samples); noise : (ncol,) RMS of the residuals
     t_min, t_max : the fitted time range [s]
     """
@@ -74,14 +81,22 @@ class SmoothFit:
 
 
 def jump_basis(t, breaks, nu=0):
-    """d^nu/dt^nu of (t - t_k)_+^2 for every break, shape (..., k); right-continuous at t_k."""
+    """d^nu/dt^nu of [(t - t_k)_+^2 ..., (t - t_k)_+^3 ...], shape (..., 2k); right-continuous at t_k."""
     t = np.asarray(t, dtype=float)
     sv = t[..., None] - np.asarray(breaks, dtype=float)
+    sp = np.maximum(sv, 0.0)
     if nu == 0:
-        return np.maximum(sv, 0.0) ** 2
+        return np.concatenate([sp**2, sp**3], -1)
     if nu == 1:
-        return 2.0 * np.maximum(sv, 0.0)
-    return 2.0 * (sv >= 0.0)
+        return np.concatenate([2.0 * sp, 3.0 * sp**2], -1)
+    return np.concatenate([2.0 * (sv >= 0.0), 6.0 * sp], -1)
+
+
+def third_jumps(gamma, u):
+    """Jumps of s''' at the interior knots (n-2, ncol) of the natural spline with interior second derivatives gamma."""
+    full = np.concatenate([np.zeros((1,) + gamma.shape[1:]), gamma, np.zeros((1,) + gamma.shape[1:])])
+    third = np.diff(full, axis=0) / np.diff(u)[:, None]
+    return np.diff(third, axis=0)
 
 
 def reinsch_bands(u):
@@ -179,8 +194,8 @@ def fit(t, y, noise=None, breaks=(), log10_lam=LOG10_LAM, lam=None):
     t : (n,) strictly increasing sample times [s]
     y : (n, ncol) or (n,) samples [column units]
     noise : None (GCV) or (ncol,) standard deviation of the measurement noise per column [column units]
-    breaks : switch times [s] where y'' may jump; those with fewer than MIN_SIDE samples on a side
-        are ignored
+    breaks : switch times [s] where y'' and y''' may jump; those with fewer than MIN_SIDE samples on
+        a side are ignored
     lam : optional (ncol,) smoothing parameters to use instead of choosing them (u in samples)
 
     Returns
@@ -202,29 +217,33 @@ def fit(t, y, noise=None, breaks=(), log10_lam=LOG10_LAM, lam=None):
     u = (t - t[0]) / h
     breaks = np.array(sorted(float(b) for b in breaks
                              if np.sum(t < b) >= MIN_SIDE and np.sum(t >= b) >= MIN_SIDE), dtype=float)
-    X = jump_basis(t, breaks)                                               # (n, k) [s^2]
-    r = y
+    X = jump_basis(t, breaks)                                               # (n, 2k) [s^2, s^3]
     k = X.shape[1]
     if lam is None:
         kappa, scale = uniform_spectrum(n - 2)
-        d2 = np.concatenate([r, X], axis=1)
+        d2 = np.concatenate([y, X], axis=1)
         d2 = d2[:-2] - 2.0 * d2[1:-1] + d2[2:]
         z = scipy.fft.dst(d2, type=1, norm="ortho", axis=0) * scale[:, None]
         lam = _select(kappa, z[:, :ncol], z[:, ncol:], n, noise, log10_lam)
     lam = np.array(np.broadcast_to(np.asarray(lam, dtype=float), (ncol,)))
     # exact Reinsch fit on the actual knots, one banded solve per column: g = r - lam Q gamma
     bands = reinsch_bands(u)
-    qr, qx = q_transpose(bands, r), q_transpose(bands, X)
+    qr, qx = q_transpose(bands, y), q_transpose(bands, X)
     gamma = np.empty((n - 2, ncol))
     c = np.zeros((k, ncol))
+    near = np.zeros(n - 2, dtype=bool)
+    for b in breaks:
+        near |= np.abs(t[1:-1] - b) <= NEAR * h
     for col in range(ncol):
+        # gamma of y and of every jump column; the spline of y - X c has gamma_y - gamma_X c
         sol = scipy.linalg.solveh_banded(penalty_banded(bands, lam[col]),
                                          np.concatenate([qr[:, col:col + 1], qx], axis=1))
         if k:
-            c[:, col] = np.linalg.solve(qx.T @ sol[:, 1:], qx.T @ sol[:, 0])
+            jy, jx = third_jumps(sol[:, :1], u)[near], third_jumps(sol[:, 1:], u)[near]
+            c[:, col] = np.linalg.lstsq(jx, jy[:, 0], rcond=None)[0]
         gamma[:, col] = sol[:, 0] - sol[:, 1:] @ c[:, col]
     jumps = c
-    r = r - X @ c
+    r = y - X @ c
     resid = lam[None, :] * q_times(bands, gamma)
     spline = CubicSpline(u, r - resid, axis=0, bc_type="natural")
     return SmoothFit(t0=float(t[0]), h=h, spline=spline, breaks=breaks, jumps=jumps, lam=lam,
