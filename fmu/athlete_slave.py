@@ -10,6 +10,7 @@ and the time, and doStep returns False (fmi2Discard) leaving the state at the st
 
 import math
 import re
+import sys
 
 import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
@@ -32,6 +33,13 @@ DERIVED_GROUPS = {"ankle": ("ankle_x", "ankle_y", "ankle_vx", "ankle_vy"), "com"
 DERIVED_OF = {n: g for g, names in DERIVED_GROUPS.items() for n in names}
 
 
+def _drop_repeated_path(resources):
+    """Keep one sys.path entry for this FMU's resources: pythonfmu 0.7.0 inserts it once per instance."""
+    if resources and sys.path.count(resources) > 1:
+        first = sys.path.index(resources)
+        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != resources]
+
+
 class AthleteSlave(Fmi2Slave):
 
     author = "somersault-fmu"
@@ -42,6 +50,7 @@ class AthleteSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        _drop_repeated_path(self.resources)
         self._params = [e[0] for e in interface.ATHLETE if e[1] == "parameter"]
         self._inputs = [e[0] for e in interface.ATHLETE if e[1] == "input"]
         self._bad = {}           # variable name -> non-finite or illegal value it was set to

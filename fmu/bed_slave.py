@@ -9,6 +9,7 @@ instance): they are logged with the variable, the value and the time, and doStep
 """
 
 import math
+import sys
 
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
@@ -22,6 +23,13 @@ TIME_SLACK = 1e-9  # relative slack on "the communication point continues the la
 OUTPUTS = ("bed_Rx", "bed_Ry", "bed_MA", "in_contact", "deflection")
 
 
+def _drop_repeated_path(resources):
+    """Keep one sys.path entry for this FMU's resources: pythonfmu 0.7.0 inserts it once per instance."""
+    if resources and sys.path.count(resources) > 1:
+        first = sys.path.index(resources)
+        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != resources]
+
+
 class BedSlave(Fmi2Slave):
 
     author = "somersault-fmu"
@@ -32,6 +40,7 @@ class BedSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        _drop_repeated_path(self.resources)
         self._params = [e[0] for e in interface.BED if e[1] == "parameter"]
         self._inputs = [e[0] for e in interface.BED if e[1] == "input"]
         self._bad = {}

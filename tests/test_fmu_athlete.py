@@ -171,3 +171,25 @@ def test_diverging_state(params, inputs, words):
     # The discarded step left the last good state: all outputs are finite.
     assert all(math.isfinite(v) for v in a.get(*(Q + QD)))
     a.free()
+
+
+def test_initial_dependencies_are_the_declared_ones():
+    """Each InitialUnknown changes with exactly the parameters its dependencies list (generic pose)."""
+    from test_fmu_build import model_description
+    md = model_description("Athlete")
+    declared = {u.variable.name: {d.name for d in u.dependencies} for u in md.initialUnknowns}
+    outputs = list(declared)
+    params = [e[0] for e in interface.ATHLETE if e[1] == "parameter"]
+    base = start_parameters()  # every angle and rate away from 0 and pi: no accidental zero sensitivity
+    a = Instance("Athlete", parameters=base)
+    y0 = a.get(*outputs)
+    a.free()
+    found = {o: set() for o in outputs}
+    for name in params:
+        value = base.get(name, dict((e[0], e[4]) for e in interface.ATHLETE)[name])
+        a = Instance("Athlete", parameters={**base, name: value * 1.01 + 1e-3})
+        for o, u, v in zip(outputs, y0, a.get(*outputs)):
+            if u != v:
+                found[o].add(name)
+        a.free()
+    assert found == declared

@@ -229,10 +229,11 @@ for i in range(10):
     cycle(i)
 import somersault_physics
 where = somersault_physics.__file__
-base = rss_mb()
+base, n_path = rss_mb(), len(sys.path)
 for i in range(cycles):
     cycle(i)
-print(json.dumps({"rss_growth_mb": rss_mb() - base, "physics_from": where, "dirs": [str(d) for d in dirs.values()]}))
+print(json.dumps({"rss_growth_mb": rss_mb() - base, "physics_from": where, "dirs": [str(d) for d in dirs.values()],
+                  "sys_path_growth": len(sys.path) - n_path}))
 """
 
 
@@ -247,3 +248,5 @@ def test_instances_in_one_process_any_cwd_no_memory_growth(tmp_path):
     assert any(res["physics_from"].startswith(d) for d in res["dirs"]), res["physics_from"]
     # Issue #3: 200 instantiate/free cycles of both FMUs without growth beyond 20 MB.
     assert res["rss_growth_mb"] < 20.0, res
+    # pythonfmu inserts the resources folder per instance; the slaves keep one entry per FMU.
+    assert res["sys_path_growth"] == 0, res
