@@ -12,8 +12,9 @@ Where the held inputs are evaluated (Coupling.scheme):
     error (midpoint rule), the start value with O(h^2); with "zoh" they are taken at t_n;
   - "midpoint" (default): the bed is read at the athlete's outputs extrapolated to the midpoint
     (positions with the output rates, rates linearly from the last two points), so the held
-    reaction is the midpoint reaction to O(h^2): a second-order coupling. Closed-loop feedback is
-    evaluated the same way, from the same extrapolated state;
+    reaction is the midpoint reaction to O(h^2): a second-order coupling. A touchdown or lift-off
+    inside the step holds the reaction at the midpoint of the part in contact times that part's
+    fraction. Closed-loop feedback uses q extrapolated to the midpoint and q' at t_n;
   - "zoh": the bed and the feedback at t_n, the plain first-order Gauss-Seidel coupling;
   - iterative=True: the step is repeated with rollback (fmi2GetFMUstate/fmi2SetFMUstate) and the
     bed read at the average of the outputs at t_n and at the tentative t_{n+1}, until the held
@@ -317,7 +318,7 @@ def zero_torque(t):
 
 
 def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), progress=None):
-    """Co-simulate from t0 to t1 [s] (the last communication point is the first grid point >= t1).
+    """Co-simulate from t0 to t1 [s] on the grid t0 + n h; the last step is shortened to end at t1.
 
     torque(t) -> (6,) feedforward joint torques [N m]; feedback : Feedback or None.
     progress(t) is called now and then with the current time [s]. Returns a Result whose data has
@@ -325,7 +326,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     over the step that starts there (the last row repeats the step before it).
     """
     h_fine, k = coupling.ticks
-    n_ticks = int(math.ceil((t1 - t0) / h_fine - 1e-6))  # the result covers t1
+    n_ticks = int(math.ceil((t1 - t0) / h_fine - 1e-6))  # grid t0 + n h_fine, the last step shortened to t1
     if n_ticks < 1:
         raise ValueError(f"t1 = {t1!r} s must be at least one step after t0 = {t0!r} s")
     surface_y = float(system.bed_parameters.get("surface_y", 0.0))
@@ -358,14 +359,16 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
             t = t0 + tick * h_fine
             near = y[idx["ankle_y"]] + min(y[idx["ankle_vy"]], 0.0) * 2 * coupling.step < surface_y + 0.01
             dt_ticks = min(1 if (k > 1 and near) else k, n_ticks - tick)
-            h = dt_ticks * h_fine
+            h = dt_ticks * h_fine if tick + dt_ticks < n_ticks else t1 - t  # the last step ends at t1
             bed.time = athlete.time = t
             y_sig = y[sig_idx]
             if midpoint:
                 # outputs at t + s: positions with their rate outputs, the rest with the last slope
                 d_sig = np.array([y[ri] if ri is not None else slope[i] for i, ri in zip(sig_idx, rate_idx)])
                 t_fb = t + 0.5 * h
-                q_fb, qd_fb = y[:9] + 0.5 * h * y[9:18], y[9:18] + 0.5 * h * slope[9:18]
+                # feedback: q at the midpoint from q'; q' held (extrapolating q' with the last slope
+                # feeds the feedback's own torque change back and destabilises stiff gains)
+                q_fb, qd_fb = y[:9] + 0.5 * h * y[9:18], y[9:18]
                 reaction = _held_reaction(bed, b_in, b_out, lambda s_: y_sig + s_ * d_sig, h, iy, surface_y)
             else:
                 t_fb, q_fb, qd_fb = t, y[:9], y[9:18]
@@ -390,7 +393,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
             last_held = (tau_ff, tau_fb, reaction, b_out, flags)
             rows.append(_row(t, y, a_read, *last_held))
             tick += dt_ticks
-            athlete.time = bed.time = t0 + tick * h_fine
+            athlete.time = bed.time = t0 + tick * h_fine if tick < n_ticks else t1
             y_new = athlete.get(a_read)
             slope = (y_new - y) / h
             y = y_new
@@ -398,7 +401,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
             if progress is not None and t - last_report >= 0.1:
                 progress(t)
                 last_report = t
-        rows.append(_row(t0 + tick * h_fine, y, a_read, *last_held))
+        rows.append(_row(t1, y, a_read, *last_held))
     except FMUError as exc:
         failure = str(exc)
     finally:

@@ -131,16 +131,20 @@ def coupling_error(q_a, q_b):
 
 # --- the runs: open loop per phase, closed loop over the whole jump ------------------------------
 
-def joint_inertias(p):
-    """Inertia [kg m^2] of each joint's distal segment about the joint with its distal chain (6,):
-    the diagonal of K for the thigh, shank, foot, upper arm, forearm and head angles."""
-    return np.array([p.K[1, 1], p.K[2, 2], p.K[3, 3], p.K[4, 4], p.K[5, 5], p.K[6, 6]])
+def joint_inertias(p, q):
+    """Effective inertia [kg m^2] of each joint of the free-floating body at posture q (9,):
+    1 / (B M^-1 B^T)_jj, the inverse of joint j's angular acceleration per unit of its own torque
+    (the joint-space inertia of paper Eq. 6, diagonal), shape (6,)."""
+    from somersault_physics.model import BT, mass_matrix
+    M = mass_matrix(p, np.asarray(q, dtype=float))
+    A = BT.T @ np.linalg.solve(M, BT)
+    return 1.0 / np.diag(A)
 
 
-def gains(p, omega, zeta=1.0):
-    """Joint stiffness kp = I omega^2 [N m/rad] and damping kd = 2 zeta I omega [N m s/rad] (6,) for
-    one natural frequency omega [rad/s] of every joint's distal chain (I = joint_inertias)."""
-    inertia = joint_inertias(p)
+def gains(p, omega, q, zeta=1.0):
+    """Joint stiffness kp = I omega^2 [N m/rad] and damping kd = 2 zeta I omega [N m s/rad] (6,)
+    for one natural frequency omega [rad/s] of every joint (I = joint_inertias at posture q)."""
+    inertia = joint_inertias(p, q)
     return inertia * omega ** 2, 2.0 * zeta * inertia * omega
 
 
@@ -200,22 +204,25 @@ def _phase_times(case, a, b):
     return t[(t >= a - 1e-9) & (t <= b + 1e-9)]
 
 
-def open_loop(case, coupling, progress=None):
+def open_loop(case, coupling, offset=0.0, progress=None):
     """Each phase from the smoothed state at its start, feedforward torques only (the paper's test).
 
-    Returns {"support": comparison, "flight": comparison, "runs": {phase: master.Result}}
-    (support checked with SUPPORT, flight with FLIGHT tolerances).
+    offset [s]: start each phase this long after its switch time (touchdown, take-off), where the
+    smoothed state is accurate again (the accelerations jump at a switch and change within one
+    sample after it, which a 120 Hz spline cannot follow). Returns {"support": comparison,
+    "flight": comparison, "runs": {phase: master.Result}} (SUPPORT and FLIGHT tolerances).
     """
     from . import master
     ph = case.phases
     out = {"runs": {}}
-    for name, (a, b), tol in (("support", (ph.touchdown, ph.takeoff), SUPPORT),
-                              ("flight", (ph.takeoff, ph.landing), FLIGHT)):
+    for name, (a, b), tol in (("support", (ph.touchdown + offset, ph.takeoff), SUPPORT),
+                              ("flight", (ph.takeoff + offset, ph.landing), FLIGHT)):
         res = master.run(case.system.with_start(case.start(a)), a, b, case.torque, coupling=coupling,
                          progress=progress)
         t = _phase_times(case, a, b)
         t = np.unique(np.concatenate([[a], t, [b]]))
         c = compare(t, sample(res, t), case.q_ref(t), a, b, tol, name=f"open-loop {name}")
+        c["start_offset_s"] = float(offset)
         if res.partial:
             c["partial"] = res.failure
         out[name] = c
@@ -229,7 +236,7 @@ def closed_loop(case, omega, coupling, t_end=None, zeta=1.0, progress=None):
     from . import master
     ph = case.phases
     a, b = ph.touchdown, ph.landing if t_end is None else t_end
-    kp, kd = gains(case.p, omega, zeta)
+    kp, kd = gains(case.p, omega, case.start(a)[:9], zeta)
     fb = master.Feedback(kp=kp, kd=kd, reference=case.reference)
     res = master.run(case.system.with_start(case.start(a)), a, b, case.torque, feedback=fb,
                      coupling=coupling, progress=progress)
@@ -251,9 +258,11 @@ def closed_loop(case, omega, coupling, t_end=None, zeta=1.0, progress=None):
     return c, res, fb
 
 
-def smallest_gain(case, coupling, lo=1.0, hi=400.0, rel=0.05, progress=None):
-    """Smallest natural frequency omega [rad/s] (bisection in log omega to `rel`) whose closed loop
-    keeps the support phase within the SUPPORT tolerance; returns (omega or None, trials list)."""
+def smallest_gain(case, coupling, lo=5.0, hi=300.0, factor=1.6, rel=0.05, progress=None):
+    """Smallest natural frequency omega [rad/s] whose closed loop keeps the support phase within
+    the SUPPORT tolerance: omega grows by `factor` from lo until a run holds (very stiff gains
+    are unstable at a finite step, so the search goes up, not down from hi), then bisection in
+    log omega to `rel`. Returns (omega or None if nothing up to hi holds, trials list)."""
     trials = []
 
     def holds(omega):
@@ -264,14 +273,58 @@ def smallest_gain(case, coupling, lo=1.0, hi=400.0, rel=0.05, progress=None):
             progress(f"gain search: omega = {omega:.3g} rad/s -> {c['verdict']}")
         return c["verdict"] == REPLICATED
 
-    if not holds(hi):
+    below, above = None, None
+    omega = lo
+    while omega <= hi * (1 + 1e-9):
+        if holds(omega):
+            above = omega
+            break
+        below = omega
+        omega *= factor
+    if above is None:
         return None, trials
-    if holds(lo):
-        return lo, trials
-    while hi / lo > 1.0 + rel:
-        mid = math.sqrt(lo * hi)
+    if below is None:
+        return above, trials
+    while above / below > 1.0 + rel:
+        mid = math.sqrt(below * above)
         if holds(mid):
-            hi = mid
+            above = mid
         else:
-            lo = mid
-    return hi, trials
+            below = mid
+    return above, trials
+
+
+class PiecewiseTorque:
+    """Joint torques tau(t) (6,) [N m]: one cubic spline per phase piece through inverse-dynamics
+    samples on a grid of grid_hz [Hz] (the pieces end at the switch times, where q'' and the
+    torques jump). Fallback used when harness.torque_map is not available."""
+
+    def __init__(self, inv, grid_hz, t_start, t_end):
+        from scipy.interpolate import CubicSpline
+        cuts = [t_start] + [s for s in inv.phases.switches if t_start < s < t_end] + [t_end]
+        self.breaks = np.array(cuts)
+        self.pieces = []
+        eps = 1e-9
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            n = max(4, int(math.ceil((b - a) * grid_hz)) + 1)
+            grid = np.linspace(a, b, n)
+            ev = grid.copy()
+            ev[-1] = b - eps  # the left side of a switch
+            tau = inv.evaluate(np.clip(ev, inv.fit.t_min, inv.fit.t_max)).tau
+            self.pieces.append(CubicSpline(grid, tau, bc_type="not-a-knot"))
+
+    def __call__(self, t):
+        i = int(np.clip(np.searchsorted(self.breaks, t, side="right") - 1, 0, len(self.pieces) - 1))
+        return self.pieces[i](t)
+
+
+def torque_mapping(inv, grid_hz, t_start, t_end):
+    """tau(t) -> (6,) [N m] over [t_start, t_end] [s] from inverse dynamics sampled at grid_hz [Hz]
+    (grid_hz = the recording's rate reproduces the paper's mapping from the 120 Hz samples)."""
+    if not (grid_hz > 0 and math.isfinite(grid_hz)):
+        raise ValueError(f"torque grid = {grid_hz!r} Hz must be > 0")
+    try:
+        from .torque_map import from_inverse
+    except ImportError:
+        return PiecewiseTorque(inv, grid_hz, t_start, t_end)
+    return from_inverse(inv, grid_hz=grid_hz, t_start=t_start, t_end=t_end)

@@ -1,0 +1,210 @@
+"""Benchmark of the master and the replication (noise-free and noisy back pike).
+
+Rows: the torque-mapping grid's effect, open-loop flight and support, the smallest holding
+gains, the closed-loop jump, the coupling error (co-simulation vs the monolithic solve_ivp) at the
+default step and against the communication step (plain "midpoint", first-order "zoh" and
+iterative) with the observed order, and the speed of the co-simulation against real time and
+against the monolithic run of the same jump. `python -m harness bench --only master`.
+"""
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from . import master, monolithic, replication
+from .paths import BED_FILE, RECORDINGS
+
+CASE = RECORDINGS / "back_pike"
+DEG = 180.0 / math.pi
+OFFSET_SAMPLES = 1  # the extra open-loop flight row starts this many samples after the take-off
+
+
+def _row(quantity, value, unit, target="", met=None, note=""):
+    return {"area": "master", "quantity": quantity, "value": value, "unit": unit, "target": target,
+            "met": met, "note": note}
+
+
+def _log(msg):
+    print(f"[bench master] {msg}", file=sys.stderr, flush=True)
+
+
+def _max_errors(c):
+    per = c["coordinates"]
+    return per["hip"]["max"], max(per[n]["max"] for n in replication.COORDINATES[2:])
+
+
+def coupling_error(case, coupling, omega=None, t_span=None, rtol=1e-10):
+    """(hip error [m], angle error [rad], co-sim Result, monolithic Result) of one run against the
+    monolithic solve_ivp with the same torques (and feedback when omega is given)."""
+    a, b = t_span
+    x0 = case.start(a)
+    fb = None
+    if omega is not None:
+        kp, kd = replication.gains(case.p, omega, x0[:9])
+        fb = master.Feedback(kp=kp, kd=kd, reference=case.reference)
+    res = master.run(case.system.with_start(x0), a, b, case.torque, feedback=fb, coupling=coupling)
+    coef = _coef()
+    mono = monolithic.simulate(case.p, coef, x0, a, res.data["time"][-1], torque=case.torque, feedback=fb,
+                               times=res.data["time"], rtol=rtol, atol=rtol)
+    q_c, _ = res.state()
+    q_m, _ = mono.state()
+    hip, ang = replication.coupling_error(q_c, q_m)
+    return hip, ang, res, mono
+
+
+def _coef():
+    from somersault_physics.bed import load_bed
+    return load_bed(BED_FILE)
+
+
+def _prepare(recording, grid_hz):
+    from .replicate_cli import prepare
+    return prepare(recording, CASE / "body.json", BED_FILE, grid_hz)[0]
+
+
+def replication_rows(recording, label, quick):
+    rows = []
+    rate = 120.0
+    coupling = master.Coupling()
+    _log(f"{label}: preparing")
+    case = _prepare(recording, 1000.0)
+    # torque-mapping grid: the open loop with torques splined from a 120 Hz and a 1 kHz grid
+    for grid in (120.0, 1000.0):
+        c = case if grid == 1000.0 else _prepare(recording, grid)
+        ol = replication.open_loop(c, coupling)
+        hip, ang = _max_errors(ol["flight"])
+        rows.append(_row(f"{label}: open-loop flight max hip error, torque grid {grid:g} Hz", hip, "mm",
+                         "<= 5", hip <= 5.0, "each phase from the smoothed state at its start"))
+        rows.append(_row(f"{label}: open-loop flight max angle error, torque grid {grid:g} Hz", ang, "deg",
+                         "<= 1", ang <= 1.0, f"worst {ol['flight']['worst']['coordinate']}"))
+        sup = ol["support"]
+        hip_s, ang_s = _max_errors(sup)
+        rows.append(_row(f"{label}: open-loop support, time within 1 cm and 1 deg, torque grid {grid:g} Hz",
+                         sup["within_s"] * 1e3, "ms", "(may fail)", None,
+                         f"of {1e3 * (sup['t_end'] - sup['t_start']):.0f} ms; max hip {hip_s:.3g} mm, "
+                         f"angle {ang_s:.3g} deg; {sup.get('where', '')}"))
+    offset = OFFSET_SAMPLES / rate
+    ol1 = replication.open_loop(case, coupling, offset=offset)
+    hip, ang = _max_errors(ol1["flight"])
+    rows.append(_row(f"{label}: open-loop flight from take-off + {OFFSET_SAMPLES} sample, max hip error", hip, "mm",
+                     "<= 5", hip <= 5.0, f"max angle {ang:.3g} deg ({ol1['flight']['worst']['coordinate']}); "
+                     "the smoothed state right at a switch time is the least accurate"))
+    _log(f"{label}: gain search")
+    omega_min, trials = replication.smallest_gain(case, coupling)
+    rows.append(_row(f"{label}: smallest joint natural frequency holding the support phase", omega_min or math.nan,
+                     "rad/s", "", None, f"{len(trials)} trials, bisection to 5 %; kp = I_eff omega^2, kd = 2 I_eff omega"))
+    if omega_min is not None:
+        kp, kd = replication.gains(case.p, omega_min, case.start(case.phases.touchdown)[:9])
+        rows.append(_row(f"{label}: smallest holding gains kp (hip, knee, ankle, shoulder, elbow, neck)",
+                         float(kp[1]), "N m/rad (knee)", "", None,
+                         "kp = " + ", ".join(f"{v:.3g}" for v in kp) + " N m/rad; kd = " +
+                         ", ".join(f"{v:.3g}" for v in kd) + " N m s/rad"))
+    omega = 2.0 * (omega_min or 200.0)
+    c, res, _ = replication.closed_loop(case, omega, coupling)
+    hip, ang = _max_errors(c)
+    rows.append(_row(f"{label}: closed-loop jump max hip error (omega {omega:.3g} rad/s)", hip, "mm", "<= 20",
+                     hip <= 20.0, ""))
+    rows.append(_row(f"{label}: closed-loop jump max angle error", ang, "deg", "<= 5", ang <= 5.0,
+                     f"worst {c['worst']['coordinate']}"))
+    rows.append(_row(f"{label}: closed-loop feedback RMS / inverse-dynamics RMS", 100 * c["feedback_rms_ratio"], "%",
+                     "<= 10", c["feedback_rms_ratio"] <= 0.10, ""))
+    _log(f"{label}: coupling error at the default step")
+    ph = case.phases
+    hip, ang, res_f, mono_f = coupling_error(case, coupling, None, (ph.takeoff, ph.landing))
+    rows.append(_row(f"{label}: coupling error, open-loop flight, hip", hip * 1e3, "mm", "<= 1", hip * 1e3 <= 1.0,
+                     "co-simulation (1 ms, midpoint) vs monolithic solve_ivp DOP853 rtol 1e-10"))
+    rows.append(_row(f"{label}: coupling error, open-loop flight, angles", ang * DEG, "deg", "<= 0.05",
+                     ang * DEG <= 0.05, ""))
+    hip, ang, res_c, mono_c = coupling_error(case, coupling, omega, (ph.touchdown, ph.landing))
+    rows.append(_row(f"{label}: coupling error, closed-loop jump, hip", hip * 1e3, "mm", "<= 1", hip * 1e3 <= 1.0, ""))
+    rows.append(_row(f"{label}: coupling error, closed-loop jump, angles", ang * DEG, "deg", "<= 0.05",
+                     ang * DEG <= 0.05, ""))
+    return rows, case, omega, (res_c, mono_c)
+
+
+def step_rows(case, omega, quick):
+    rows = []
+    ph = case.phases
+    steps = (0.5e-3, 1e-3, 2e-3) if quick else (0.25e-3, 0.5e-3, 1e-3, 2e-3, 5e-3)
+    for label, kw in (("midpoint", {}), ("zoh", {"scheme": "zoh"}), ("iterative", {"iterative": True})):
+        errs = []
+        for h in steps:
+            _log(f"step study: {label} h = {h * 1e3:g} ms")
+            try:
+                hip, ang, res, _ = coupling_error(case, master.Coupling(step=h, **kw), omega, (ph.touchdown, ph.landing))
+                if res.partial:
+                    hip = ang = math.nan
+            except Exception as exc:  # noqa: BLE001 - a diverging coarse run is a result too
+                _log(f"  failed: {exc}")
+                hip = ang = math.nan
+            errs.append((h, hip, ang))
+            rows.append(_row(f"coupling error vs step, closed-loop jump, {label}, h = {h * 1e3:g} ms", hip * 1e3, "mm",
+                             "", None, f"angles {ang * DEG:.3g} deg"))
+        e = np.array(errs)
+        ok = np.isfinite(e[:, 1]) & (e[:, 1] > 0)
+        if np.count_nonzero(ok) >= 2:
+            order = np.polyfit(np.log(e[ok, 0]), np.log(e[ok, 1]), 1)[0]
+            order_a = np.polyfit(np.log(e[ok, 0]), np.log(e[ok, 2]), 1)[0]
+            rows.append(_row(f"coupling error observed order, {label}", float(order), "", "", None,
+                             f"hip error slope in log-log; angles {order_a:.2f}"))
+    return rows
+
+
+def speed_rows(case, omega):
+    rows = []
+    ph = case.phases
+    a, b = ph.touchdown, ph.landing
+    x0 = case.start(a)
+    kp, kd = replication.gains(case.p, omega, x0[:9])
+    fb = master.Feedback(kp=kp, kd=kd, reference=case.reference)
+    walls = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        res = master.run(case.system.with_start(x0), a, b, case.torque, feedback=fb)
+        walls.append(time.perf_counter() - t0)
+    wall = min(walls)
+    span = b - a
+    rows.append(_row(f"co-simulation of the {span:.2f} s jump at 1 ms: wall time", wall, "s", "", None,
+                     f"{res.stats['steps']} steps, two pythonfmu FMUs, closed loop; best of 2"))
+    rows.append(_row("co-simulation speed vs real time", span / wall, "x", ">= 10", span / wall >= 10.0, ""))
+    coef = _coef()
+    t0 = time.perf_counter()
+    mono = monolithic.simulate(case.p, coef, x0, a, b, torque=case.torque, feedback=fb, times=res.data["time"])
+    wall_m = time.perf_counter() - t0
+    rows.append(_row("monolithic solve_ivp of the same jump (DOP853, rtol 1e-10): wall time", wall_m, "s", "", None,
+                     f"{mono.stats['nfev']} right-hand sides"))
+    rows.append(_row("co-simulation wall time / monolithic wall time", wall / wall_m, "", "<= 1", wall / wall_m <= 1.0, ""))
+    t0 = time.perf_counter()
+    mono6 = monolithic.simulate(case.p, coef, x0, a, b, torque=case.torque, feedback=fb, times=res.data["time"],
+                                rtol=1e-6, atol=1e-6, method="RK45")
+    wall_6 = time.perf_counter() - t0
+    hip, ang = replication.coupling_error(mono6.state()[0], mono.state()[0])
+    rows.append(_row("monolithic solve_ivp RK45 rtol 1e-6: wall time", wall_6, "s", "", None,
+                     f"its error vs rtol 1e-10: {hip * 1e3:.3g} mm, {ang * DEG:.3g} deg"))
+    # where the co-simulation's time goes: the same athlete physics stepped without FMUs
+    from somersault_physics import integrate
+    x = x0.copy()
+    t0 = time.perf_counter()
+    for n in range(res.stats["steps"]):
+        x = integrate.rk4_interval(case.p, x, 1e-3, 1e-3, np.zeros(6), np.zeros(3))
+    wall_p = time.perf_counter() - t0
+    rows.append(_row("the athlete's RK4 physics alone for the same number of steps", wall_p, "s", "", None,
+                     f"{100 * wall_p / wall:.0f} % of the co-simulation's wall time"))
+    return rows
+
+
+def run(quick=False):
+    rows = []
+    rec = CASE / "recording.csv"
+    if not rec.is_file():
+        return [_row("back pike recording", math.nan, "", "present", False, f"{rec} missing")]
+    r, case, omega, _ = replication_rows(rec, "noise-free", quick)
+    rows += r
+    rows += speed_rows(case, omega)
+    rows += step_rows(case, omega, quick)
+    noisy = CASE / "recording_noisy.csv"
+    if noisy.is_file():
+        rows += replication_rows(noisy, "noisy", quick)[0]
+    return rows
