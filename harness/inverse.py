@@ -79,6 +79,38 @@ def _contact_bed(coef, contact, ax, ay, avx, avy, phi_foot, w_foot, x0):
 
 
 @dataclass(frozen=True, eq=False)
+class SupportFits:
+    """Smoothing splines of measured bed columns, one per support phase (the columns mean nothing in flight).
+
+    pieces : tuple of (start [s], end [s], SmoothFit); outside every piece the columns are zero.
+    """
+
+    pieces: tuple
+
+    @classmethod
+    def fit(cls, time, columns, phases, noise=None):
+        """Fit the samples of each support phase (at least 5) on their own."""
+        pieces = []
+        for a, b in phases.support:
+            sel = (time >= a) & (time <= b)
+            if np.sum(sel) < 5:
+                raise ValueError(f"bed columns: only {int(np.sum(sel))} samples in the support phase from {a:.4f} s; "
+                                 "need at least 5 to smooth them")
+            pieces.append((a, b, smoothing.fit(time[sel], columns[sel], noise=noise)))
+        return cls(tuple(pieces))
+
+    def __call__(self, t, nu=0):
+        """Columns (n, 3) or their nu-th time derivative at times t (n,) [s]; zero out of support."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros(t.shape + (3,))
+        for a, b, f in self.pieces:
+            sel = (t >= a) & (t < b)
+            if np.any(sel):
+                out[sel] = f(np.clip(t[sel], f.t_min, f.t_max), nu)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
 class InverseResult:
     """Inverse dynamics on a time grid; see the module docstring for shapes and units."""
 
@@ -101,7 +133,7 @@ class InverseDynamics:
     fit: smoothing.SmoothFit
     phases: phases_mod.Phases
     touchdown_x: tuple          # ankle x [m] at the start of each support phase (smoothed)
-    bed_fit: object = None      # SmoothFit of measured bed_dx, bed_dy, bed_theta, or None
+    bed_fit: object = None      # SupportFits of measured bed_dx, bed_dy, bed_theta, or None
 
     @property
     def window(self):
@@ -156,7 +188,7 @@ def prepare(time, q, params, coef, noise=None, meta=None, bed_columns=None, wher
     touchdown_x = tuple(float(x) for x in model.point_position(params, fit(starts, 0), "ankle")[:, 0])
     bed_fit = None
     if bed_columns is not None:
-        bed_fit = smoothing.fit(time, np.asarray(bed_columns, dtype=float), breaks=phases.switches)
+        bed_fit = SupportFits.fit(time, np.asarray(bed_columns, dtype=float), phases, noise=None)
     return InverseDynamics(params=params, coef=coef, fit=fit, phases=phases, touchdown_x=touchdown_x,
                            bed_fit=bed_fit)
 

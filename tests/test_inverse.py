@@ -1,0 +1,217 @@
+"""Inverse dynamics (paper Eqs. 6-7), phases, torque map and the `somersault inverse` CLI."""
+
+import functools
+import json
+
+import numpy as np
+import pytest
+
+from harness import bench_inverse, cli, inverse, opensim, phases, recording, synthesize, torque_map
+from harness.paths import BED_FILE, RECORDINGS
+from somersault_physics import model
+from somersault_physics.bed import load_bed, wrap_angle
+from somersault_physics.body import load_body
+
+CASES = bench_inverse.cases()
+PIKE = RECORDINGS / "back_pike"
+
+
+@functools.lru_cache(maxsize=None)
+def case_inputs(case_dir):
+    p = model.params_from_body(load_body(case_dir / "body.json"))
+    meta = json.loads((case_dir / "meta.json").read_text())
+    coef = type(load_bed(BED_FILE))(**meta["generator"]["bed"])
+    return p, coef, meta
+
+
+def random_states(p, n, seed):
+    rng = np.random.default_rng(seed)
+    q = np.concatenate([rng.uniform(-1, 1, (n, 2)), rng.uniform(-np.pi, 3 * np.pi, (n, 7))], axis=1)
+    qd = np.concatenate([rng.normal(0, 3, (n, 2)), rng.normal(0, 6, (n, 7))], axis=1)
+    return q, qd, rng.normal(0, 150, (n, 6)), rng.normal(0, 800, (n, 3))
+
+
+@pytest.fixture(scope="module")
+def params():
+    return case_inputs(PIKE)[0]
+
+
+def test_eq6_recovers_torques_of_consistent_motion(params):
+    """With q'' from the forward dynamics (Eq. 8), Eq. 6 gives back the torques and Eq. 7 vanishes."""
+    q, qd, tau, R = random_states(params, 50, 0)
+    qdd = model.accelerations(params, q, qd, tau, R)
+    got = inverse.eq6_torques(params, q, qd, qdd, R)
+    # round-off of two 9x9 solves with |tau| ~ 150 N m and |M| up to ~75 kg: 1e-7 N m is generous
+    np.testing.assert_allclose(got, tau, atol=1e-7)
+    res = inverse.eq7_residuals(params, q, qd, qdd, R)
+    assert np.max(np.abs(res)) < 1e-7
+
+
+def test_eq7_measures_inconsistency_and_eq6_is_the_weighted_projection(params):
+    """An acceleration error shows in Eq. 7 as D^T M dq''; Eq. 6 minimises the M^-1-weighted misfit."""
+    q, qd, tau, R = random_states(params, 20, 1)
+    rng = np.random.default_rng(2)
+    qdd = model.accelerations(params, q, qd, tau, R)
+    dqdd = rng.normal(0, 2.0, qdd.shape)
+    M = model.mass_matrix(params, q)
+    res = inverse.eq7_residuals(params, q, qd, qdd + dqdd, R)
+    np.testing.assert_allclose(res, np.einsum("nij,nj->ni", M, dqdd) @ model.D, atol=1e-8)
+    tau6 = inverse.eq6_torques(params, q, qd, qdd + dqdd, R)
+    h = model.velocity_forces(params, q, qd) - model.gravity_forces(params, q) - model.bed_forces(params, q, R)
+    misfit = np.einsum("nij,nj->ni", M, qdd + dqdd) + h - tau6 @ model.BT.T
+    # stationarity of |misfit|^2 in the M^-1 metric: B M^-1 misfit = 0
+    grad = np.einsum("ij,nj->ni", model.BT.T, np.linalg.solve(M, misfit[..., None])[..., 0])
+    assert np.max(np.abs(grad)) < 1e-8
+    # the six joint rows alone (thigh .. head rows) give other torques: the choice matters
+    rows = slice(3, 9)
+    rhs = (np.einsum("nij,nj->ni", M, qdd + dqdd) + h)[:, rows]
+    tau_rows = np.linalg.solve(np.broadcast_to(model.BT[rows], (20, 6, 6)), rhs[..., None])[..., 0]
+    assert np.max(np.abs(tau_rows - tau6)) > 1.0
+
+
+@pytest.mark.parametrize("case_dir", CASES, ids=[c.name for c in CASES])
+def test_accuracy_against_reference_torques(case_dir):
+    """Per joint RMS error over the analysed window, % of peak |tau|: the issue's targets, met by the bench."""
+    clean, inv, res, win = bench_inverse.joint_errors(case_dir, "recording.csv")
+    assert np.all(clean <= bench_inverse.TARGET_CLEAN), clean
+    noisy = bench_inverse.joint_errors(case_dir, "recording_noisy.csv")[0]
+    assert np.all(noisy <= bench_inverse.TARGET_NOISY), noisy
+    known = bench_inverse.joint_errors(case_dir, "recording_noisy.csv", bench_inverse.noise_levels(case_dir))[0]
+    assert np.all(known <= bench_inverse.TARGET_NOISY), known
+
+
+@pytest.mark.parametrize("case_dir", CASES, ids=[c.name for c in CASES])
+def test_consistency_of_noise_free_reference(case_dir):
+    """Noise-free reference: Eq. 7 within OpenSim's limits, flight CoM on its parabola, H constant."""
+    p, coef, meta = case_inputs(case_dir)
+    rec = recording.read_recording(case_dir / "recording.csv")
+    inv = inverse.prepare_recording(rec, p, coef)
+    res = inv.evaluate(rec.time)
+    summary = inverse.consistency(p, res, inv.phases)
+    for phase in ("support", "flight"):
+        for key in ("res_x", "res_y", "res_moment"):
+            assert summary[phase][key]["met"], (phase, key, summary[phase][key])
+    # the exact motion has a_com = (0, -g) and constant H in flight; the smoothing error of the
+    # noise-free samples is what is left: 0.5 m/s^2 (5 % of g) and 0.1 % of H
+    assert summary["flight"]["com_acceleration_error"]["max"] < 0.5
+    assert summary["flight"]["angular_momentum"]["drift_relative"] < 1e-3
+    # bed reactions from the bed law on the smoothed kinematics vs the generator's (support samples)
+    truth = np.loadtxt(case_dir / "truth_bed.csv", delimiter=",", skiprows=1)
+    sup = (rec.time >= inv.phases.touchdown) & (rec.time < inv.phases.takeoff)
+    peak = np.abs(truth[sup, 1:4]).max(axis=0)
+    err = np.abs(res.bed[sup] - truth[sup, 1:4]).max(axis=0) / peak
+    assert np.all(err < 0.02), err          # 2 % of each reaction's peak
+    assert np.array_equal(res.contact[sup], truth[sup, 4] > 0.5)
+
+
+def test_phases_detected_match_meta():
+    """Detected touchdown, take-off and landing agree with the generator's events (noise-free)."""
+    p, coef, meta = case_inputs(PIKE)
+    rec = recording.read_recording(PIKE / "recording.csv")
+    inv = inverse.prepare(rec.time, rec.q, p, coef, meta=None)
+    assert inv.phases.source == "detected"
+    # the crossing of the smoothed ankle height: within 0.1 ms of the exact event times
+    np.testing.assert_allclose(inv.phases.switches, [meta["touchdown"], meta["takeoff"], meta["landing"]], atol=1e-4)
+
+
+def test_phases_from_meta_are_checked():
+    with pytest.raises(ValueError, match="touchdown < takeoff < landing"):
+        phases.from_meta({"touchdown": 0.5, "takeoff": 0.4, "landing": 1.0}, 0.0, 2.0)
+    with pytest.raises(ValueError, match="missing 'landing'"):
+        phases.from_meta({"touchdown": 0.1, "takeoff": 0.4}, 0.0, 2.0)
+
+
+@pytest.fixture(scope="module")
+def pike():
+    p, coef, meta = case_inputs(PIKE)
+    rec = recording.read_recording(PIKE / "recording.csv")
+    return inverse.prepare_recording(rec, p, coef), rec, synthesize.reference_trajectory(PIKE)
+
+
+def test_any_time_grid_against_the_exact_trajectory(pike):
+    """On a 1 kHz grid the torques match the generator's continuous torques (noise-free input)."""
+    inv, rec, traj = pike
+    a, b = inv.window
+    t = np.arange(a, b, 1e-3)
+    keep = np.abs(t - inv.phases.takeoff) > 2.5 / 120.0     # as in the accuracy figure: +-2 samples
+    res = inv.evaluate(t[keep])
+    truth = traj.evaluate(t[keep])["tau"]
+    err = np.sqrt(np.mean((res.tau - truth) ** 2, axis=0)) / np.abs(truth).max(axis=0)
+    # between the samples the spline interpolates; the target at the samples is 0.5 %: allow 1 %
+    assert np.all(err < 0.01), err
+    # the same function as at the samples
+    at_samples = inv.evaluate(rec.time[(rec.time >= a) & (rec.time <= b)])
+    again = inv.evaluate(at_samples.time.copy())
+    np.testing.assert_array_equal(at_samples.tau, again.tau)
+    with pytest.raises(ValueError, match="outside the recording"):
+        inv.evaluate([rec.time[-1] + 0.1])
+
+
+def test_torque_map(pike):
+    inv, rec, traj = pike
+    tm = torque_map.from_inverse(inv, grid_hz=1000.0)
+    assert tm(0.2).shape == (6,) and tm(np.array([0.1, 0.2])).shape == (2, 6)
+    assert tm.t_min == inv.phases.touchdown and tm.t_max == inv.phases.landing
+    # between the 1 kHz knots the map follows Eq. 6 to 0.5 % of each joint's peak
+    mid = np.arange(inv.phases.touchdown + 5e-4, inv.phases.landing - 1e-3, 1e-3)
+    direct = inv.evaluate(mid).tau
+    peak = np.abs(direct).max(axis=0)
+    assert np.all(np.abs(tm(mid) - direct).max(axis=0) < 0.005 * peak)
+    # one spline per phase: at take-off the later phase's value, just before it the left limit
+    to = inv.phases.takeoff
+    np.testing.assert_allclose(tm(to), inv.evaluate([to]).tau[0], atol=1e-6 * peak.max())
+    np.testing.assert_allclose(tm(to - 1e-9), inv.evaluate([to - 1e-9]).tau[0], atol=1e-3 * peak.max())
+    with pytest.raises(ValueError, match="outside its span"):
+        tm(inv.phases.landing + 0.01)
+    pieces = torque_map.TorqueMap.from_samples(mid, direct, breaks=[to])
+    assert pieces.breaks.size == 1 and np.allclose(pieces(mid), direct)
+
+
+def test_measured_bed_columns_are_used():
+    """With bed_dx, bed_dy, bed_theta columns the reactions come from them (here: the exact deflections)."""
+    p, coef, meta = case_inputs(PIKE)
+    rec = recording.read_recording(PIKE / "recording.csv")
+    A = model.point_position(p, rec.q, "ankle")
+    td = (rec.time >= meta["touchdown"]) & (rec.time < meta["takeoff"])
+    x0 = A[np.argmin(np.abs(rec.time - meta["touchdown"])), 0]
+    bed = np.column_stack([np.where(td, A[:, 0] - x0, 0.0), np.where(td, -A[:, 1], 0.0),
+                           np.where(td, wrap_angle(np.pi / 2 - rec.q[:, 5]), 0.0)])
+    inv = inverse.prepare(rec.time, rec.q, p, coef, meta=meta, bed_columns=bed)
+    assert inv.bed_fit is not None
+    res = inv.evaluate(rec.time)
+    truth = np.loadtxt(PIKE / "truth_bed.csv", delimiter=",", skiprows=1)
+    inner = td & (rec.time > meta["touchdown"] + 0.02) & (rec.time < meta["takeoff"] - 0.02)
+    err = np.abs(res.bed[inner] - truth[inner, 1:4]).max(axis=0) / np.abs(truth[inner, 1:4]).max(axis=0)
+    # the columns are smoothed per support phase; away from the phase ends: 2 % of each peak
+    assert np.all(err < 0.02), err
+
+
+def test_cli_writes_the_design_columns(tmp_path, capsys):
+    out = tmp_path / "res.csv"
+    code = cli.main(["inverse", str(PIKE / "recording.csv"), "--out", str(out), "--opensim", str(tmp_path / "osim"),
+                     "--summary", str(tmp_path / "summary.json"), "--grid-hz", "1000"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    met = all(summary[ph][k]["met"] for ph in ("support", "flight") for k in ("res_x", "res_y", "res_moment"))
+    assert code == (0 if met else 1)
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == ["time", "tau_hip", "tau_knee", "tau_ankle", "tau_shoulder", "tau_elbow", "tau_neck",
+                      "res_x", "res_y", "res_moment", "bed_Rx", "bed_Ry", "bed_MA", "in_contact"]
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    meta = json.loads((PIKE / "meta.json").read_text())
+    assert data[0, 0] == pytest.approx(meta["touchdown"]) and data[-1, 0] <= meta["landing"]
+    np.testing.assert_allclose(np.diff(data[:, 0]), 1e-3, rtol=1e-6)
+    assert set(np.unique(data[:, -1])) == {0.0, 1.0}
+    labels, values = opensim.read_storage(tmp_path / "osim" / "torques.sto")
+    assert labels == ["time"] + header[1:7]
+    np.testing.assert_allclose(values[:, 1:], data[:, 1:7], rtol=1e-8, atol=1e-6)
+    labels, values = opensim.read_storage(tmp_path / "osim" / "kinematics.mot")
+    assert labels[3] == "phi_trunk" and values[0, 3] > 90.0          # degrees (trunk upright ~ 180)
+    assert "Eq. 7 residuals in support" in capsys.readouterr().out
+
+
+def test_cli_plots(tmp_path):
+    code = cli.main(["inverse", str(PIKE / "recording_noisy.csv"), "--out", str(tmp_path / "r.csv"),
+                     "--plots", str(tmp_path / "plots"), "--noise", "meta"])
+    assert code in (0, 1)
+    for name in ("torques.png", "bed.png", "residuals.png", "com_path.png"):
+        assert (tmp_path / "plots" / name).stat().st_size > 10_000

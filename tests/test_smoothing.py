@@ -1,0 +1,109 @@
+"""Reinsch smoothing splines (harness/smoothing.py): scipy equivalence, lam choice, jumps at switches."""
+
+import numpy as np
+import pytest
+from scipy.interpolate import make_smoothing_spline
+
+from harness import smoothing
+
+H = 1.0 / 120.0  # [s] the paper's camera
+
+
+def signal(t):
+    """A smooth test signal with known derivatives: value, first and second derivative."""
+    w = 2.0 * np.pi * 1.3
+    return (np.sin(w * t) + 0.3 * t**2,
+            w * np.cos(w * t) + 0.6 * t,
+            -w**2 * np.sin(w * t) + 0.6)
+
+
+@pytest.mark.parametrize("lam", [1e-3, 0.5, 30.0])
+def test_same_spline_as_make_smoothing_spline(lam):
+    """For a given lam the fit is scipy's smoothing spline (same problem, Reinsch's algorithm)."""
+    rng = np.random.default_rng(1)
+    t = np.arange(150) * H
+    t[1:-1] += rng.uniform(-0.004, 0.004, 148) * H   # slightly non-uniform, as the reader allows (1 %)
+    y = signal(t)[0] + rng.normal(0, 0.01, t.size)
+    fit = smoothing.fit(t, y, lam=[lam])
+    u = (t - t[0]) / fit.h
+    ref = make_smoothing_spline(u, y, lam=lam)
+    # both are the same natural cubic spline; 1e-9 leaves room for the banded solves' rounding only
+    np.testing.assert_allclose(fit(t)[:, 0], ref(u), atol=1e-9)
+    np.testing.assert_allclose(fit(t, 2)[:, 0], ref(u, 2) / fit.h**2, atol=1e-9 * 1e4)
+
+
+def test_gcv_choice_close_to_scipy_gcv():
+    """lam by GCV (spectral, uniform grid) fits like scipy's own GCV (an independent implementation)."""
+    rng = np.random.default_rng(2)
+    t = np.arange(200) * H
+    sigma = 0.01
+    y = signal(t)[0] + rng.normal(0, sigma, t.size)
+    fit = smoothing.fit(t, y)
+    ref = make_smoothing_spline((t - t[0]) / H, y)
+    # the GCV minimum is flat: here the two lam differ by about 0.12 decades (our spectral form drops
+    # two end terms; scipy searches lam linearly). The fitted curves must still agree to a fraction
+    # of the noise, and much better than the noise itself in the RMS.
+    diff = fit(t)[:, 0] - ref((t - t[0]) / H)
+    assert np.max(np.abs(diff)) < 0.3 * sigma
+    assert np.sqrt(np.mean(diff**2)) < 0.1 * sigma
+
+
+def test_reinsch_criterion_residual_matches_noise():
+    """With a noise level given, the residual RMS is just below it (Reinsch: sum r^2 = n sigma^2)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(240) * H
+    sigma = np.array([1e-3, 5e-3])
+    y = np.stack([signal(t)[0], 0.5 * signal(t)[0]], 1) + rng.normal(0, 1, (t.size, 2)) * sigma
+    fit = smoothing.fit(t, y, noise=sigma)
+    # the largest lam on the 0.05-decade grid with RSS <= n sigma^2 in the spectral form (which drops
+    # two end terms, worth a few per cent of the RSS): the exact residual RMS within -10 % .. +3 %
+    assert np.all(fit.noise <= 1.03 * sigma)
+    assert np.all(fit.noise >= 0.9 * sigma)
+
+
+def test_derivatives_analytic():
+    """q' and q'' of a nearly interpolating fit of a smooth signal match the exact derivatives inside."""
+    t = np.arange(200) * H
+    y, yd, ydd = signal(t)
+    fit = smoothing.fit(t, y, noise=[0.0])
+    inner = slice(10, -10)   # natural end conditions affect the first and last few samples
+    tt = np.linspace(t[10], t[-11], 777)
+    assert np.max(np.abs(fit(tt, 1)[:, 0] - signal(tt)[1])) < 1e-4 * np.abs(yd).max()
+    assert np.max(np.abs(fit(tt, 2)[:, 0] - signal(tt)[2])) < 1e-3 * np.abs(ydd).max()
+    assert np.max(np.abs(fit(t[inner])[:, 0] - y[inner])) < 1e-9
+
+
+def jumpy(t, tk):
+    """C1 signal whose second and third derivatives jump at tk: value and second derivative."""
+    s = np.maximum(t - tk, 0.0)
+    base, _, base_dd = signal(t)
+    return base + 4.0 * s**2 + 30.0 * s**3, base_dd + 8.0 * (t >= tk) + 180.0 * s
+
+
+@pytest.mark.parametrize("tk", [0.5 + 0.37 * H, 0.5])    # between samples and on a sample
+def test_jump_at_switch_is_kept(tk):
+    """A q'' jump at a known switch is reproduced; fitted across without the break it is smeared."""
+    t = np.arange(150) * H
+    y, _ = jumpy(t, tk)
+    with_break = smoothing.fit(t, y, noise=[0.0], breaks=[tk])
+    without = smoothing.fit(t, y, noise=[0.0])
+    near = np.concatenate([t[(t > tk - 6 * H) & (t < tk + 6 * H)], [tk, tk - 1e-9]])
+    exact = jumpy(near, tk)[1]
+    err_with = np.max(np.abs(with_break(near, 2)[:, 0] - exact))
+    err_without = np.max(np.abs(without(near, 2)[:, 0] - exact))
+    # jump of 8 m/s^2: kept to 1 % with the break terms; without them the spline smears it by ~half
+    assert err_with < 0.08
+    assert err_without > 2.0
+    # right-continuous: at tk the later phase's value
+    assert abs(with_break(np.array([tk]), 2)[0, 0] - jumpy(np.array([tk]), tk)[1][0]) < 0.08
+
+
+def test_bad_input():
+    t = np.arange(10) * H
+    with pytest.raises(ValueError, match="n >= 5"):
+        smoothing.fit(t[:4], np.zeros(4))
+    with pytest.raises(ValueError, match="noise"):
+        smoothing.fit(t, np.zeros(10), noise=[-1.0])
+    fit = smoothing.fit(t, np.zeros(10))
+    with pytest.raises(ValueError, match="derivative order"):
+        fit(t, 3)
