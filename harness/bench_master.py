@@ -43,7 +43,7 @@ def coupling_error(case, coupling, omega=None, t_span=None, rtol=1e-10):
     fb = None
     if omega is not None:
         kp, kd = replication.gains(case.p, omega, x0[:9])
-        fb = master.Feedback(kp=kp, kd=kd, reference=case.reference)
+        fb = master.Feedback(kp=kp, kd=kd, reference=case.reference, reference_acc=case.reference_acc)
     res = master.run(case.system.with_start(x0), a, b, case.torque, feedback=fb, coupling=coupling)
     coef = _coef()
     mono = monolithic.simulate(case.p, coef, x0, a, res.data["time"][-1], torque=case.torque, feedback=fb,
@@ -158,7 +158,7 @@ def speed_rows(case, omega):
     a, b = ph.touchdown, ph.landing
     x0 = case.start(a)
     kp, kd = replication.gains(case.p, omega, x0[:9])
-    fb = master.Feedback(kp=kp, kd=kd, reference=case.reference)
+    fb = master.Feedback(kp=kp, kd=kd, reference=case.reference, reference_acc=case.reference_acc)
     walls = []
     for _ in range(2):
         t0 = time.perf_counter()

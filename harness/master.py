@@ -14,7 +14,8 @@ Where the held inputs are evaluated (Coupling.scheme):
     (positions with the output rates, rates linearly from the last two points), so the held
     reaction is the midpoint reaction to O(h^2): a second-order coupling. A touchdown or lift-off
     inside the step holds the reaction at the midpoint of the part in contact times that part's
-    fraction. Closed-loop feedback uses q extrapolated to the midpoint and q' at t_n;
+    fraction. Closed-loop feedback uses q and q' predicted to the midpoint with the reference
+    motion's q'' (Feedback.reference_acc; q' held if it is not given);
   - "zoh": the bed and the feedback at t_n, the plain first-order Gauss-Seidel coupling;
   - iterative=True: the step is repeated with rollback (fmi2GetFMUstate/fmi2SetFMUstate) and the
     bed read at the average of the outputs at t_n and at the tentative t_{n+1}, until the held
@@ -117,6 +118,7 @@ class Feedback:
     kp: np.ndarray
     kd: np.ndarray
     reference: object
+    reference_acc: object = None  # t -> q'' (9,) of the reference, used to predict q' to the midpoint
 
     def torque(self, t, q, qd):
         """Feedback torques (6,) [N m] at time t [s] for the state q, q' (9,)."""
@@ -366,9 +368,12 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
                 # outputs at t + s: positions with their rate outputs, the rest with the last slope
                 d_sig = np.array([y[ri] if ri is not None else slope[i] for i, ri in zip(sig_idx, rate_idx)])
                 t_fb = t + 0.5 * h
-                # feedback: q at the midpoint from q'; q' held (extrapolating q' with the last slope
-                # feeds the feedback's own torque change back and destabilises stiff gains)
-                q_fb, qd_fb = y[:9] + 0.5 * h * y[9:18], y[9:18]
+                # feedback at the midpoint: q' predicted with the reference's q'' (not with the last
+                # slope of q', which feeds the feedback's own torque change back and destabilises
+                # stiff gains); q from q' and that q''
+                acc = feedback.reference_acc(t_fb) if feedback is not None and feedback.reference_acc else 0.0
+                q_fb = y[:9] + 0.5 * h * y[9:18] + 0.125 * h * h * acc
+                qd_fb = y[9:18] + 0.5 * h * acc
                 reaction = _held_reaction(bed, b_in, b_out, lambda s_: y_sig + s_ * d_sig, h, iy, surface_y)
             else:
                 t_fb, q_fb, qd_fb = t, y[:9], y[9:18]

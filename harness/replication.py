@@ -179,6 +179,10 @@ class Case:
         """Smoothed q (9,), q' (9,) at time t [s] (the feedback's reference motion)."""
         return self.inv.state(t)
 
+    def reference_acc(self, t):
+        """Smoothed q'' (9,) at time t [s]."""
+        return self.inv.fit(float(t), 2)
+
     def q_ref(self, t):
         """Smoothed q (n, 9) at times t (n,) [s]."""
         return self.inv.fit(np.asarray(t, dtype=float), 0)
@@ -237,7 +241,7 @@ def closed_loop(case, omega, coupling, t_end=None, zeta=1.0, progress=None):
     ph = case.phases
     a, b = ph.touchdown, ph.landing if t_end is None else t_end
     kp, kd = gains(case.p, omega, case.start(a)[:9], zeta)
-    fb = master.Feedback(kp=kp, kd=kd, reference=case.reference)
+    fb = master.Feedback(kp=kp, kd=kd, reference=case.reference, reference_acc=case.reference_acc)
     res = master.run(case.system.with_start(case.start(a)), a, b, case.torque, feedback=fb,
                      coupling=coupling, progress=progress)
     t = np.unique(np.concatenate([[a], _phase_times(case, a, b), [b]]))
