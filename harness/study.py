@@ -2,6 +2,7 @@
 
 Study file (YAML or JSON), keys:
     name: back_pike_control_errors       # optional
+    start: takeoff                       # takeoff (default), touchdown or recording (its first sample)
     tolerance_deg: 30                    # completed if |rotation - 360 deg| <= this (study_outcomes)
     horizon_after_landing_s: 0.4         # the run ends this long after the reference landing [s]
     fmu: {step: 0.001}                   # options of the FMU engine (harness.master.Coupling)
@@ -35,14 +36,15 @@ import numpy as np
 
 from somersault_physics.bed import load_bed
 from somersault_physics.body import load_body
-from somersault_physics.model import COORDINATES, RATES
 
 from . import perturbations as pt
 from .paths import ATHLETE_FMU, BED_FILE, BED_FMU, DEFAULT_BODY, RECORDINGS
 from .study_engine import ENGINES, FmuBundle, Setup
 from .study_store import ResultsFile, read_results
 
-STUDY_KEYS = ("name", "description", "tolerance_deg", "horizon_after_landing_s", "fmu", "direct", "runs", "grids")
+STUDY_KEYS = ("name", "description", "start", "tolerance_deg", "horizon_after_landing_s", "fmu", "direct", "runs",
+              "grids")
+STARTS = ("takeoff", "touchdown", "recording")
 HORIZON_AFTER_LANDING = 0.4  # [s] default
 RESULTS = "results.csv"
 MANIFEST = "study.json"
@@ -73,6 +75,7 @@ class Study:
     name: str
     runs: tuple
     tolerance_deg: float = 30.0
+    start: str = "takeoff"
     horizon_after_landing_s: float = HORIZON_AFTER_LANDING
     fmu: dict = None
     direct: dict = None
@@ -146,11 +149,14 @@ def parse_study(data, source="study"):
         raise ValueError(f"{source}: tolerance_deg = {tol} must be in (0, 180)")
     if not after > 0:
         raise ValueError(f"{source}: horizon_after_landing_s = {after} must be > 0 [s]")
+    start = data.get("start", "takeoff")
+    if start not in STARTS:
+        raise ValueError(f"{source}: start = {start!r}; expected one of {', '.join(STARTS)}")
     for key in ("fmu", "direct"):
         if data.get(key) is not None and not isinstance(data[key], dict):
             raise ValueError(f"{source}: {key} must be a mapping of engine options")
     return Study(name=str(data.get("name", Path(source).stem)), runs=tuple(distinct.values()),
-                 tolerance_deg=tol, horizon_after_landing_s=after, fmu=dict(data.get("fmu") or {}),
+                 tolerance_deg=tol, start=start, horizon_after_landing_s=after, fmu=dict(data.get("fmu") or {}),
                  direct=dict(data.get("direct") or {}), source=str(source))
 
 
@@ -224,73 +230,89 @@ def read_torques(path):
     return arr[:, 0], arr[:, 1:]
 
 
-def _state_from_meta(meta):
-    """[q, q'] (18,) from meta.json's initial state, if it has one, else None."""
-    names = COORDINATES + RATES
-    for key in ("initial_state", "start_state", "x0"):
-        s = meta.get(key)
-        if isinstance(s, dict) and all(n in s for n in names):
-            return np.array([float(s[n]) for n in names])
-        if isinstance(s, list) and len(s) == 18:
-            return np.array(s, dtype=float)
-    return None
+def _direction(meta, where):
+    d = meta.get("direction", 1)
+    table = {"back": 1, "front": -1, 1: 1, -1: -1}
+    if d not in table:
+        raise ValueError(f"{where}: direction = {d!r}; expected back, front, 1 or -1")
+    return table[d]
 
 
-def _state_from_recording(path):
-    """t0 and [q, q'] (18,) at the recording's first sample, from a smoothing spline (harness.smoothing)."""
-    from .smoothing import fit
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    t, q = data[:, 0], data[:, 1:10]
-    n = min(len(t), 25)  # the first ~0.2 s at 120 Hz, inside the first flight
-    sf = fit(t[:n], q[:n])
-    return float(t[0]), np.concatenate([sf(t[0]), sf(t[0], 1)])
+TORQUE_SOURCES = ("truth", "inverse")
 
 
-def _events(meta):
-    ev = meta.get("events", meta)
-    return {k: float(ev[k]) for k in ("touchdown", "takeoff", "landing") if isinstance(ev.get(k), (int, float))}
+def load_setup(recording, study, body=None, engine="direct", torques="truth", bed=None, athlete_fmu=None,
+               bed_fmu=None, grid_hz=None):
+    """The Setup of a study on a recording directory (recording.csv, meta.json, truth_torques.csv, body.json).
 
-
-def load_setup(recording, study, body=None, engine="direct", bed=None, athlete_fmu=None, bed_fmu=None,
-               torques=None):
-    """The Setup of a study on a recording directory (truth_torques.csv, meta.json, recording.csv).
-
-    body : body file (default: the recording's body.json, else data/bodies/default.json);
-    torques : torque CSV (default: the recording's truth_torques.csv).
+    Start (study.start): "takeoff" (default), "touchdown" or "recording" (its first sample). The
+    start state is the generator's exact state (harness.synthesize.reference_trajectory) when
+    meta.json names its generator, else the smoothed recording's (harness.inverse). The rotation is
+    counted from the reference's trunk angle at the touchdown.
+    Why the take-off: open loop, the support phase amplifies any torque or coupling error about
+    e^(38/s * 0.37 s) ~ 1e6-fold (the paper's "conformability spoiled" in the support phase), so a
+    run from before the touchdown does not land like the reference even without a perturbation;
+    the flight replicates (tests/test_study.py, report of issue 8).
+    torques : "truth" (default): the recording's truth_torques.csv, one cubic spline per phase (the
+    torques jump at touchdown, take-off and landing); "inverse": the paper's chain, as
+    `somersault replicate` does it: inverse dynamics of the smoothed recording mapped by cubic
+    splines on a grid of grid_hz [Hz] (default: the recording's rate) over touchdown .. landing
+    (a start before the touchdown moves to it); a path: a torque CSV (time, tau_hip, ...).
+    body : body file (default: the recording's body.json, else data/bodies/default.json).
+    The horizon is the reference landing + study.horizon_after_landing_s.
     """
+    from somersault_physics.model import params_from_body
+
+    from .recording import read_recording
+    from .study_engine import Clamped, spline_torque
     rec = recording_dir(recording)
-    meta_path = rec / "meta.json"
-    try:
-        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{meta_path}: not valid JSON ({exc})") from None
+    r = read_recording(rec / "recording.csv")
+    meta = r.meta or {}
     body_path = Path(body) if body else (rec / "body.json" if (rec / "body.json").exists() else DEFAULT_BODY)
     body_obj = load_body(body_path)
     bed_obj = load_bed(bed or BED_FILE)
-    torque_path = Path(torques) if torques else rec / "truth_torques.csv"
-    if not torque_path.exists():
-        raise ValueError(f"{torque_path}: no torques (the study perturbs the recording's truth torques)")
-    times, values = read_torques(torque_path)
-    x0 = _state_from_meta(meta)
-    t0 = float(meta.get("t0", times[0]))
-    if x0 is None:
-        t0, x0 = _state_from_recording(rec / "recording.csv")
-    ev = _events(meta)
-    landing = ev.get("landing", float(times[-1]))
-    direction = int(meta.get("direction", meta.get("settings", {}).get("direction", 1)))
+    p = params_from_body(body_obj)
+    direction = _direction(meta, rec / "meta.json")
+    inv = None
+    if "generator" not in meta or torques == "inverse":
+        from .inverse import prepare_recording
+        inv = prepare_recording(r, p, bed_obj)
+        touchdown, takeoff, landing = inv.phases.touchdown, inv.phases.takeoff, inv.phases.landing
+    else:
+        touchdown, takeoff, landing = (float(meta[k]) for k in ("touchdown", "takeoff", "landing"))
+    t0 = {"takeoff": takeoff, "touchdown": touchdown, "recording": float(r.time[0])}[study.start]
+    if torques == "inverse":
+        from .replication import torque_mapping
+        t0 = max(t0, touchdown)
+        torque = Clamped(torque_mapping(inv, grid_hz or r.sample_rate, touchdown, landing), touchdown, landing)
+    else:
+        torque_path = rec / "truth_torques.csv" if torques in ("truth", None) else Path(torques)
+        if not torque_path.exists():
+            raise ValueError(f"{torque_path}: no such torque file (time, tau_hip, ..., tau_neck)")
+        times, values = read_torques(torque_path)
+        torque = spline_torque(times, values, (touchdown, takeoff, landing))
+    if "generator" in meta:
+        from .synthesize import reference_trajectory
+        e = reference_trajectory(rec).evaluate([t0, touchdown])
+        x0 = np.concatenate([e["q"][0], e["qd"][0]])
+        origin = float(e["q"][1, 2])
+    else:
+        x0 = np.concatenate(inv.state(t0))
+        origin = float(inv.state(touchdown)[0][2])
     if engine not in ENGINES:
         raise ValueError(f"--engine {engine!r}: expected one of {', '.join(ENGINES)}")
     fmus = None
     options = dict(study.fmu if engine == "fmu" else study.direct)
     if engine == "fmu":
-        a, b = Path(athlete_fmu or ATHLETE_FMU), Path(bed_fmu or BED_FMU)
-        for f in (a, b):
+        a_path, b_path = Path(athlete_fmu or ATHLETE_FMU), Path(bed_fmu or BED_FMU)
+        for f in (a_path, b_path):
             if not f.is_file():
                 raise ValueError(f"{f}: no such FMU; run ./build.sh to build it, or use --engine direct")
-        fmus = FmuBundle.from_files(a, b)
-    return Setup(body=body_obj, bed=bed_obj, t0=t0, x0=x0, torque_times=times, torque_values=values,
+        fmus = FmuBundle.from_files(a_path, b_path)
+    return Setup(body=body_obj, bed=bed_obj, t0=t0, x0=x0, torque=torque,
                  t_end=landing + study.horizon_after_landing_s, direction=direction,
-                 tolerance=math.radians(study.tolerance_deg), engine=engine, options=options, fmus=fmus)
+                 tolerance=math.radians(study.tolerance_deg), engine=engine, options=options, fmus=fmus,
+                 rotation_origin=origin)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -27,8 +27,10 @@ def configure(parser):
     parser.add_argument("--engine", choices=("fmu", "direct"), default="fmu",
                         help="fmu: the Athlete and Bed FMUs via the fmpy master (default); "
                              "direct: somersault_physics with solve_ivp")
-    parser.add_argument("--torques", type=Path, default=None,
-                        help="nominal torque CSV (time, tau_hip..tau_neck; default: the recording's truth_torques.csv)")
+    parser.add_argument("--torques", default="truth",
+                        help="nominal torques: truth (the recording's truth_torques.csv, default), inverse (inverse "
+                             "dynamics of the smoothed recording, spline-mapped, as replicate does) or a CSV file "
+                             "(time, tau_hip, ..., tau_neck)")
     parser.add_argument("--fresh", action="store_true", help="discard results already in --out")
     parser.add_argument("--retry-failed", action="store_true", help="run again the runs whose class is failed")
     parser.add_argument("--no-figures", action="store_true", help="do not draw the figures")

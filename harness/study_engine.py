@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.interpolate import CubicSpline
 
 from somersault_physics import model
 from somersault_physics.bed import BedCoefficients, bed_reaction
@@ -31,25 +30,38 @@ SAMPLE_STEP = 1e-3  # [s] output grid of the direct engine (events are added exa
 
 
 @dataclass(frozen=True, eq=False)
-class ClampedSpline:
-    """Cubic spline of sampled torques, holding the end values outside the samples.
+class Clamped:
+    """A torque function held at its end values outside [t_min, t_max] [s] (a shift or a longer flight
+    asks for torques beyond the samples). base(t) -> (6,) or (n, 6) [N m]."""
 
-    times (n,) [s], values (n, 6) [N m]; call with t scalar -> (6,), t (m,) -> (m, 6).
-    """
-
-    times: np.ndarray
-    values: np.ndarray
-    spline: CubicSpline = field(init=False, repr=False)
-
-    def __post_init__(self):
-        object.__setattr__(self, "spline", CubicSpline(self.times, self.values, axis=0))
+    base: object
+    t_min: float
+    t_max: float
 
     @property
     def domain(self):
-        return float(self.times[0]), float(self.times[-1])
+        return self.t_min, self.t_max
 
     def __call__(self, t):
-        return self.spline(np.clip(t, self.times[0], self.times[-1]))
+        return self.base(np.clip(np.asarray(t, dtype=float), self.t_min, self.t_max))
+
+
+def spline_torque(times, values, breaks=()):
+    """Cubic splines through sampled torques, one per phase between the break times [s] (the torques
+    jump where the bed switches), held at the ends: a Clamped harness.torque_map.TorqueMap.
+
+    times (n,) [s], values (n, 6) [N m].
+    """
+    from .torque_map import TorqueMap
+    times = np.asarray(times, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if times.ndim != 1 or values.shape != (times.size, 6) or times.size < 2:
+        raise ValueError(f"torques: expected times (n >= 2,) and values (n, 6), got {times.shape} and {values.shape}")
+    if not np.all(np.diff(times) > 0):
+        raise ValueError("torques: times must increase strictly")
+    inside = [b for b in breaks if times[0] < b < times[-1]]
+    tm = TorqueMap.from_samples(times, values, breaks=inside)
+    return Clamped(tm, tm.t_min, tm.t_max)
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,18 +101,20 @@ class Setup:
 
     body : somersault_physics.body.Body; bed : BedCoefficients; t0 [s]; x0 (18,) [q, q'] at t0;
     touchdown_x : ankle x at the touchdown [m] if x0 is in contact (None: the ankle x at t0);
-    torque_times (n,) [s], torque_values (n, 6) [N m]: the nominal torques (cubic spline);
+    torque : the nominal torques, a picklable callable t [s] -> (6,) [N m] with .domain (t_min, t_max) [s]
+    (e.g. spline_torque);
     t_end : horizon [s]; direction : +1 back, -1 front somersault; tolerance : completed if
     |rotation - 2 pi| <= tolerance [rad]; engine : "fmu" or "direct"; options : engine options
-    (fmu: step [s], contact_step [s], scheme; direct: rtol, atol, max_step [s]); fmus : FmuBundle.
+    (fmu: step [s], contact_step [s], scheme; direct: rtol, atol, max_step [s]); fmus : FmuBundle;
+    rotation_origin : trunk angle [rad] the somersault rotation is counted from (the reference's at its
+    first touchdown when the run starts later, e.g. at the take-off); None: the run's first touchdown.
     """
 
     body: object
     bed: BedCoefficients
     t0: float
     x0: np.ndarray
-    torque_times: np.ndarray
-    torque_values: np.ndarray
+    torque: object
     t_end: float
     direction: int = 1
     tolerance: float = math.radians(30.0)
@@ -109,18 +123,14 @@ class Setup:
     touchdown_x: float = None
     fmus: FmuBundle = None
     g: float = model.G_DEFAULT
+    rotation_origin: float = None
 
     def __post_init__(self):
         x0 = np.asarray(self.x0, dtype=float)
         if x0.shape != (18,) or not np.all(np.isfinite(x0)):
             raise ValueError(f"initial state must be 18 finite values [q, q'], got {x0!r}")
-        times = np.asarray(self.torque_times, dtype=float)
-        values = np.asarray(self.torque_values, dtype=float)
-        if times.ndim != 1 or values.shape != (times.size, 6) or times.size < 2:
-            raise ValueError(f"torques: expected times (n,) and values (n, 6) with n >= 2, got "
-                             f"{times.shape} and {values.shape}")
-        if not np.all(np.diff(times) > 0):
-            raise ValueError("torques: times must increase strictly")
+        if not callable(self.torque) or not hasattr(self.torque, "domain"):
+            raise ValueError("torque must be a callable t -> (6,) with a .domain (t_min, t_max), e.g. spline_torque")
         if not (self.t_end > self.t0):
             raise ValueError(f"horizon t_end = {self.t_end} s must be after t0 = {self.t0} s")
         if self.engine not in ENGINES:
@@ -130,11 +140,9 @@ class Setup:
         if self.direction not in (1, -1):
             raise ValueError(f"direction = {self.direction!r}: expected +1 (back) or -1 (front)")
         object.__setattr__(self, "x0", x0)
-        object.__setattr__(self, "torque_times", times)
-        object.__setattr__(self, "torque_values", values)
 
     def nominal_torque(self):
-        return ClampedSpline(self.torque_times, self.torque_values)
+        return self.torque
 
     def params(self):
         return model.params_from_body(self.body, self.g)
@@ -142,12 +150,15 @@ class Setup:
     def describe(self):
         """JSON-able summary whose sha256 (`digest`) identifies the setup in a results directory."""
         h = hashlib.sha256()
-        for a in (self.x0, self.torque_times, self.torque_values):
+        t_min, t_max = self.torque.domain
+        grid = np.linspace(t_min, t_max, 4001)  # the torques as sampled every ~0.5 ms
+        for a in (self.x0, grid, self.torque(grid)):
             h.update(np.ascontiguousarray(a, dtype=float).tobytes())
         return {"body": self.body.to_parameters(), "bed": self.bed.to_parameters(), "g": self.g,
                 "t0": self.t0, "t_end": self.t_end, "direction": self.direction,
                 "tolerance_rad": self.tolerance, "engine": self.engine, "options": dict(self.options),
-                "touchdown_x": self.touchdown_x, "arrays_sha256": h.hexdigest(),
+                "touchdown_x": self.touchdown_x, "rotation_origin": self.rotation_origin,
+                "arrays_sha256": h.hexdigest(),
                 "fmus_sha256": self.fmus.digest if (self.fmus is not None and self.engine == "fmu") else None}
 
 
@@ -307,5 +318,5 @@ def takeoff_setup(body=None, engine="direct", options=None, fmus=None, t_end=2.0
     tau[:, 0] = -40.0 * np.sin(np.pi * tt / 1.2) * (tt < 1.2)
     tau[:, 3] = 10.0 * np.sin(2 * np.pi * tt / 1.2) * (tt < 1.2)
     tau[:, 4] = 5.0
-    return Setup(body=body, bed=BedCoefficients(), t0=0.0, x0=np.concatenate([q0, qd0]), torque_times=tt,
-                 torque_values=tau, t_end=t_end, engine=engine, options=dict(options or {}), fmus=fmus)
+    return Setup(body=body, bed=BedCoefficients(), t0=0.0, x0=np.concatenate([q0, qd0]),
+                 torque=spline_torque(tt, tau), t_end=t_end, engine=engine, options=dict(options or {}), fmus=fmus)

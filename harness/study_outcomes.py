@@ -8,13 +8,15 @@ Events, from the ankle height y_A(t) relative to the bed's rest level (contact w
 Outcomes (CSV columns, SI units in the names):
   - rotation_rad: direction * (phi_trunk(t_land) - phi_trunk(t_td)), the somersault rotation of the
     trunk from the first touchdown to the landing (the reference recordings are tuned so that it is
-    exactly 2 pi); rotation_error_rad = rotation_rad - 2 pi (> 0 over-rotated);
+    exactly 2 pi); a run that starts at the take-off counts from the reference's trunk angle at its
+    touchdown (Setup.rotation_origin); rotation_error_rad = rotation_rad - 2 pi (> 0 over-rotated);
   - landing_time_s = t_land; flight_time_s = t_land - t_to;
   - landing_<angle>_rad: posture at landing, the anatomical joint angles of harness.synthesize
     (hip_flexion, knee_flexion, ankle_plantarflexion, shoulder_flexion, elbow_flexion, neck_flexion);
   - travel_m: ankle x at the landing minus ankle x at the take-off (> 0 forward);
   - apex_m: highest centre of mass height between take-off and landing (above y = 0);
-  - peak_bed_force_N: largest vertical bed reaction Ry before the landing (the take-off push).
+  - peak_bed_force_N: largest vertical bed reaction Ry before the landing (the take-off push); NaN
+    when the run has no contact before the landing (it starts at the take-off).
 Class, with tol = the setup's tolerance (default 30 deg, study file key tolerance_deg):
   completed |rotation - 2 pi| <= tol; under-rotated rotation < 2 pi - tol; over-rotated
   rotation > 2 pi + tol; failed: the engine failed (the FMU's message) or no landing before the horizon.
@@ -93,7 +95,8 @@ def outcomes(setup, traj):
         out.update({"class": "failed", "message": reason})
         return out
     q_land = _at(q, i_land, s_land)
-    rotation = setup.direction * (q_land[2] - phi_td)
+    origin = phi_td if setup.rotation_origin is None else setup.rotation_origin
+    rotation = setup.direction * (q_land[2] - origin)
     out["rotation_rad"] = float(rotation)
     out["rotation_error_rad"] = float(rotation - 2.0 * math.pi)
     out["landing_time_s"] = float(t_land)
@@ -103,7 +106,8 @@ def outcomes(setup, traj):
     ax_to = ax[0] if i_to == 0 else _at(ax, i_to, s_to)
     out["travel_m"] = float(_at(ax, i_land, s_land) - ax_to)
     out["apex_m"] = float(np.max(com_y[i_to:i_land])) if i_land > i_to else float(com_y[i_to])
-    out["peak_bed_force_N"] = float(np.max(traj.Ry[:i_land])) if i_land > 0 else 0.0
+    in_contact = h[:i_land] < -CONTACT_EPS  # strictly in the bed (not a sample touching it at an event)
+    out["peak_bed_force_N"] = float(np.max(traj.Ry[:i_land][in_contact])) if np.any(in_contact) else math.nan
     out["class"] = classify(rotation, setup.tolerance)
     # a landing found before an engine failure still counts; keep the engine's message
     out["message"] = traj.message

@@ -26,7 +26,7 @@ from somersault_physics.body import load_body
 from harness import perturbations as pt
 from harness.paths import DEFAULT_BODY
 from harness.study import RESULTS, Run, parse_study, run_study
-from harness.study_engine import Setup, Trajectory, takeoff_setup
+from harness.study_engine import Setup, Trajectory, spline_torque, takeoff_setup
 from harness.study_outcomes import classify, outcomes
 from harness.study_store import COLUMNS, ResultsFile, read_results
 
@@ -174,8 +174,8 @@ def _flight(w_trunk=0.0, vy=5.0, h0=0.01, vx=0.5, t_end=1.2, dt=1e-3):
 
 def _setup(**kw):
     x0 = np.concatenate([STAND, np.zeros(9)])
-    return Setup(body=BODY, bed=BedCoefficients(), t0=0.0, x0=x0, torque_times=np.array([0.0, 1.0]),
-                 torque_values=np.zeros((2, 6)), t_end=2.0, **kw)
+    return Setup(body=BODY, bed=BedCoefficients(), t0=0.0, x0=x0,
+                 torque=spline_torque([0.0, 1.0], np.zeros((2, 6))), t_end=2.0, **kw)
 
 
 def test_outcomes_of_a_ballistic_flight():
