@@ -301,6 +301,16 @@ static int rk4_step(const AthleteX *p, double *y, double h, const double *tau, c
 /* Largest number of RK4 sub-steps in one doStep: beyond it the step is refused, not run for hours. */
 #define MAX_SUBSTEPS 100000000L
 
+/* The times of a rejected step, formatted only when a message is written (formatting is slow). */
+#define STEP_WORDS()                                                                              \
+    do {                                                                                          \
+        slave_format_double(t0, sizeof t0, t);                                                    \
+        slave_format_double(hh, sizeof hh, h);                                                    \
+        slave_format_double(te, sizeof te, t + h);                                                \
+        snprintf(kept, sizeof kept, " (step from t = %s s, h = %s s; state kept at t = %s s)", t0, \
+                 hh, t0);                                                                         \
+    } while (0)
+
 static int athlete_do_step(const double *v, void *x, double t, double h, char *msg, size_t len)
 {
     AthleteX *p = (AthleteX *)x;
@@ -323,19 +333,17 @@ static int athlete_do_step(const double *v, void *x, double t, double h, char *m
     n = n_real < 1.0 ? 1 : (long)n_real;
     hs = h / (double)n;
     memcpy(y, p->y, sizeof y);
-    slave_format_double(t0, sizeof t0, t);
-    slave_format_double(hh, sizeof hh, h);
     for (long i = 0; i < n; i++)
         if (rk4_step(p, y, hs, tau, R, stage, sizeof stage)) {
+            STEP_WORDS();
             snprintf(msg, len, "diverging state: RK4 from t = %s s with h = %s s became not finite or "
                      "singular (%s); state kept at t = %s s", t0, hh, stage, t0);
             return 1;
         }
     /* divergence: a non-finite state, the hip too fast, or a segment spinning too fast */
-    slave_format_double(te, sizeof te, t + h);
-    snprintf(kept, sizeof kept, " (step from t = %s s, h = %s s; state kept at t = %s s)", t0, hh, t0);
     for (int i = 0; i < 2 * NQ; i++)
         if (!isfinite(y[i])) {
+            STEP_WORDS();
             slave_format_double(a, sizeof a, y[i]);
             snprintf(msg, len, "diverging state: %s = %s at t = %s s is not finite%s",
                      athlete_names[i < NQ ? Q_VR[i] : QD_VR[i - NQ]], a, te, kept);
@@ -343,6 +351,7 @@ static int athlete_do_step(const double *v, void *x, double t, double h, char *m
         }
     speed = hypot(y[NQ], y[NQ + 1]);
     if (speed > v[VR_max_speed]) {
+        STEP_WORDS();
         snprintf(msg, len, "diverging state: hip speed |(vx_hip, vy_hip)| = %.6g m/s at t = %s s exceeds "
                  "max_speed = %g m/s%s", speed, te, v[VR_max_speed], kept);
         return 1;
@@ -350,6 +359,7 @@ static int athlete_do_step(const double *v, void *x, double t, double h, char *m
     for (int j = 0; j < NS; j++)
         if (fabs(y[NQ + 2 + j]) > worst || iw < 0) { worst = fabs(y[NQ + 2 + j]); iw = j; }
     if (worst > v[VR_max_rate]) {
+        STEP_WORDS();
         snprintf(msg, len, "diverging state: %s = %.6g rad/s at t = %s s exceeds max_rate = %g rad/s%s",
                  athlete_names[QD_VR[2 + iw]], y[NQ + 2 + iw], te, v[VR_max_rate], kept);
         return 1;

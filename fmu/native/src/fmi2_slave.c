@@ -368,8 +368,6 @@ static fmi2Status set_one(Instance *inst, const char *func, fmi2ValueReference v
               MODEL.names[vr]);
         return fmi2Error;
     }
-    slave_format_double(val, sizeof val, value);
-    slave_format_double(t, sizeof t, d->time);
     d->v[vr] = value;
     d->dirty = 1;
     if (causality == CA_INPUT) {
@@ -377,12 +375,16 @@ static fmi2Status set_one(Instance *inst, const char *func, fmi2ValueReference v
             d->bad[vr] = 0;
         } else {
             d->bad[vr] = 1;
+            slave_format_double(val, sizeof val, value);
+            slave_format_double(t, sizeof t, d->time);
             logf_(inst, fmi2Error, "%s: input %s = %s at t = %s s is not finite; %sthe next doStep will "
                   "be discarded", MODEL.identifier, MODEL.names[vr], val, t,
                   MODEL.nan_outputs_on_fault ? "the outputs are NaN and " : "");
         }
         return fmi2OK;
     }
+    slave_format_double(val, sizeof val, value);  /* parameters are set rarely: format always */
+    slave_format_double(t, sizeof t, d->time);
     if (!isfinite(value)) snprintf(problem, sizeof problem, "%s = %s is not finite", MODEL.names[vr], val);
     else MODEL.parameter_problem((int)vr, value, problem, sizeof problem);
     if (!MODEL.tunable[vr] && d->initialized)
@@ -467,22 +469,25 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
               "and before fmi2Terminate", MODEL.identifier);
         return fmi2Error;
     }
-    slave_format_double(t, sizeof t, tc);
-    slave_format_double(h, sizeof h, hs);
     if (d->has_fault) return discard(inst, d->fault);
+    /* the time and step as text, made only for a message (formatting costs more than the step) */
+#define FORMAT_TH() (slave_format_double(t, sizeof t, tc), slave_format_double(h, sizeof h, hs))
     for (int i = 0; i < MODEL.n_vars; i++) {
         if (!d->bad[i]) continue;
+        FORMAT_TH();
         slave_format_double(a, sizeof a, d->v[i]);
         snprintf(msg, sizeof msg, "%s: %s %s = %s at t = %s s is not allowed (%s)", MODEL.identifier,
                  MODEL.causality[i] == CA_INPUT ? "input" : "parameter", MODEL.names[i], a, t, MODEL.legal);
         return discard(inst, msg);
     }
     if (!(isfinite(hs) && hs > 0.0)) {
+        FORMAT_TH();
         snprintf(msg, sizeof msg, "%s: communicationStepSize = %s s at t = %s s must be > 0",
                  MODEL.identifier, h, t);
         return discard(inst, msg);
     }
     if (!(fabs(tc - d->time) <= TIME_SLACK * fmax(1.0, fabs(d->time)))) {
+        FORMAT_TH();
         slave_format_double(a, sizeof a, d->time);
         snprintf(msg, sizeof msg, "%s: expected currentCommunicationPoint = %s s but was %s s "
                  "(a step must continue the last one)", MODEL.identifier, a, t);
@@ -495,6 +500,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     d->time = tc + hs;
     d->dirty = 1;
     return fmi2OK;
+#undef FORMAT_TH
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)
