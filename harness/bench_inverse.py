@@ -3,8 +3,8 @@
 Accuracy: for every reference case in data/recordings with truth_torques.csv, the RMS error of each
 joint torque over the analysed window (touchdown .. landing, leaving out 2 samples on each side of
 take-off) as a percentage of that joint's peak |tau| there. Targets: noise-free <= 0.5 %, noisy
-(1 mm, 0.3 deg) <= 6 %. Smoothing by GCV (the default); for the noisy recording also from the
-known noise level (Reinsch's criterion). Also the largest Eq. 7 residuals of the noise-free case.
+(1 mm, 0.3 deg) <= 6 %. Smoothing by GCV (the default); also with noise level 0 for the noise-free
+recording (interpolation) and with the known noise level for the noisy one (Reinsch's criterion). Also the largest Eq. 7 residuals of the noise-free case.
 Speed: the whole inverse dynamics of a 2 s, 120 Hz recording (spline fit with GCV, evaluation at the
 samples, Eq. 6, Eq. 7), target <= 50 ms: median and first call.
 """
@@ -68,20 +68,21 @@ def accuracy_rows(case_dir):
     rows = []
     name = case_dir.name
     variants = [("noise-free, GCV", "recording.csv", None, TARGET_CLEAN),
+                ("noise-free, noise 0 (interpolating)", "recording.csv", np.zeros(9), TARGET_CLEAN),
                 ("noisy, GCV", "recording_noisy.csv", None, TARGET_NOISY),
                 ("noisy, known noise (Reinsch)", "recording_noisy.csv", noise_levels(case_dir), TARGET_NOISY)]
     for label, file, noise, target in variants:
         err, inv, res, win = joint_errors(case_dir, file, noise)
         for j, joint in enumerate(model.JOINTS):
             rows.append(dict(area="inverse", quantity=f"{name} {label}: tau_{joint} RMS error",
-                             value=round(float(err[j]), 4), unit="% of peak |tau|", target=f"<= {target:g}",
+                             value=round(float(err[j]), 4), unit="% of peak", target=f"<= {target:g}",
                              met=bool(err[j] <= target), note=f"{int(win.sum())} samples"))
-        if file == "recording.csv":
+        if label == "noise-free, GCV":
             r = np.abs(res.residual[win]).max(axis=0)
             for k, (q, unit, limit) in enumerate((("res_x", "N", inverse.OPENSIM_FORCE_LIMIT),
                                                   ("res_y", "N", inverse.OPENSIM_FORCE_LIMIT),
                                                   ("res_moment", "N m", inverse.OPENSIM_MOMENT_LIMIT))):
-                rows.append(dict(area="inverse", quantity=f"{name} {label}: max |{q}| (Eq. 7)",
+                rows.append(dict(area="inverse", quantity=f"{name} {label}: max abs {q} (Eq. 7)",
                                  value=round(float(r[k]), 3), unit=unit, target=f"<= {limit:g}",
                                  met=bool(r[k] <= limit), note="OpenSim residual guidance"))
     return rows
@@ -136,7 +137,6 @@ def run(quick=False):
             print(f"[inverse] {r['quantity']}: {r['value']} {r['unit']} (target {r['target']})", flush=True)
         rows += case_rows
     rows += speed_rows(quick)
-    if math.isfinite(rows[-1]["value"]):
-        print(f"[inverse] {rows[-2]['quantity']}: {rows[-2]['value']} ms; {rows[-1]['quantity']}: "
-              f"{rows[-1]['value']} ms", flush=True)
+    for r in rows[-2:]:
+        print(f"[inverse] {r['quantity']}: {r['value']} ms ({r['note']})", flush=True)
     return rows

@@ -122,8 +122,9 @@ def summary_lines(summary, inv):
         if name not in summary:
             continue
         e = summary[name]
-        parts = [f"{k} max {e[k]['max']:.1f} (rms {e[k]['rms']:.1f}, limit {e[k]['limit']:g})"
-                 for k in ("res_x", "res_y", "res_moment")]
+        parts = [f"{k} max {e[k]['max']:.1f} ({100 * e[k]['max_relative']:.2g} % of {rel}; rms {e[k]['rms']:.1f}, "
+                 f"limit {e[k]['limit']:g})"
+                 for k, rel in (("res_x", "BW"), ("res_y", "BW"), ("res_moment", "BW x stature"))]
         lines.append(f"Eq. 7 residuals in {name} [N, N, N m]: " + "; ".join(parts))
     if "flight" in summary:
         f = summary["flight"]
