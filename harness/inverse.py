@@ -177,7 +177,7 @@ def prepare(time, q, params, coef, noise=None, meta=None, bed_columns=None, wher
     """Smooth a recording, find its phases and return the InverseDynamics (see the module docstring)."""
     time = np.asarray(time, dtype=float)
     q = np.asarray(q, dtype=float)
-    if meta is not None and all(k in meta for k in phases_mod.PHASE_KEYS):
+    if meta is not None and all(meta.get(k) is not None for k in phases_mod.PHASE_KEYS):
         phases = phases_mod.from_meta(meta, time[0], time[-1], where=f"{where} meta.json")
     else:
         rough = smoothing.fit(time, q, noise=noise)
@@ -209,7 +209,7 @@ def com_acceleration(p, q, qd, qdd):
 
 
 def stature_estimate(p):
-    """Standing height estimate [m]: ankle to head top along the segments (hip-neck, head, thigh, shank)."""
+    """Standing height estimate [m] for the relative moment: hip-neck + head + thigh + shank lengths (no foot)."""
     L = p.lengths
     return L["l1"] + L["head"] + L["l2"] + L["l3"]
 
