@@ -143,6 +143,32 @@ class Result:
                 np.stack([self.data[n] for n in RATES], -1))
 
 
+_MESSAGES = {}   # instance name -> the FMU's log messages (one logger for all instances, see below)
+_CALLBACKS = []
+
+
+def _log_message(env, instance, status, category, message):
+    name = instance.decode("utf-8", "replace") if instance else "?"
+    _MESSAGES.setdefault(name, []).append(message.decode("utf-8", "replace") if message else "")
+
+
+def _callbacks():
+    """One fmi2CallbackFunctions for every instance: fmpy's variadic logger proxy keeps a single
+    target, so per-instance loggers would send every FMU's messages to the last one created."""
+    if not _CALLBACKS:
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(_log_message)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+            addLoggerProxy(ctypes.byref(cb))
+        except Exception:  # noqa: BLE001 - without the proxy messages arrive unformatted
+            pass
+        _CALLBACKS.append(cb)
+    return _CALLBACKS[0]
+
+
 class Slave:
     """One FMU2Slave with its value references, fast real get/set and its log messages."""
 
@@ -166,24 +192,11 @@ class Slave:
     # --- life cycle ---------------------------------------------------------------------------
     def instantiate(self, start_time):
         self.time = float(start_time)
-
-        def logger(env, instance, status, category, message):
-            self.messages.append(message.decode("utf-8", "replace") if message else "")
-
-        self._logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = self._logger
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(ctypes.byref(callbacks))
-        except Exception:  # noqa: BLE001 - the proxy only formats variadic messages
-            pass
-        self._callbacks = callbacks
+        self.messages = _MESSAGES.setdefault(self.name, [])
+        self.messages.clear()
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
-        self.call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=callbacks, loggingOn=True))
+        self.call("fmi2Instantiate", lambda: self.fmu.instantiate(callbacks=_callbacks(), loggingOn=True))
         self._instantiated = True
 
     def initialize(self, parameters, start_time, stop_time):
@@ -325,7 +338,8 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     torque(t) -> (6,) feedforward joint torques [N m]; feedback : Feedback or None.
     progress(t) is called now and then with the current time [s]. Returns a Result whose data has
     one row per communication point; the torque/feedback/bed columns of a row are the inputs held
-    over the step that starts there (the last row repeats the step before it).
+    over the step that starts there (the last row repeats the step before it). After an FMU
+    failure the last row is the last good state, at the start of the failed step, with NaN inputs.
     """
     h_fine, k = coupling.ticks
     n_ticks = int(math.ceil((t1 - t0) / h_fine - 1e-6))  # grid t0 + n h_fine, the last step shortened to t1
@@ -347,6 +361,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     athlete = Slave(system.athlete_fmu, "Athlete")
     bed = Slave(system.bed_fmu, "Bed")
     failure = None
+    good = None  # (time, athlete outputs) of the last good communication point
     midpoint = coupling.scheme == "midpoint"
     try:
         for s in (athlete, bed):
@@ -354,6 +369,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
         athlete.initialize(system.athlete_parameters, t0, t1)
         bed.initialize(system.bed_parameters, t0, t1)
         y = athlete.get(a_read)
+        good = (t0, y)
         slope = np.zeros_like(y)  # d/dt of every athlete output, from the last two points
         tick = 0
         last_report = -math.inf
@@ -402,6 +418,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
             y_new = athlete.get(a_read)
             slope = (y_new - y) / h
             y = y_new
+            good = (athlete.time, y)
             stats["steps"] += 1
             if progress is not None and t - last_report >= 0.1:
                 progress(t)
@@ -409,6 +426,9 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
         rows.append(_row(t1, y, a_read, *last_held))
     except FMUError as exc:
         failure = str(exc)
+        if good is not None:  # the last good state, at the start of the failed step (inputs unknown)
+            rows.append(_row(good[0], good[1], a_read, np.full(6, np.nan), np.full(6, np.nan),
+                             np.full(len(b_out), np.nan), b_out, np.full(2, np.nan)))
     finally:
         athlete.close()
         bed.close()
