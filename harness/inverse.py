@@ -208,6 +208,17 @@ def com_acceleration(p, q, qd, qdd):
                      qdd[:, 1] + np.sum(lev * (s * wd + c * w**2), -1)], -1)
 
 
+def fit_parabola(t, com):
+    """Least-squares flight path x = x0 + vx t, y = y0 + vy t + a t^2 / 2 (paper Fig. 4).
+
+    t : (n,) [s]; com : (n, 2) [m]. Returns cx = (x0, vx), cy = (y0, vy, a) [m, m/s, m/s^2].
+    """
+    A = np.stack([np.ones_like(t), t, 0.5 * t**2], axis=1)
+    cy = np.linalg.lstsq(A, com[:, 1], rcond=None)[0]
+    cx = np.linalg.lstsq(A[:, :2], com[:, 0], rcond=None)[0]
+    return cx, cy
+
+
 def stature_estimate(p):
     """Standing height estimate [m] for the relative moment: hip-neck + head + thigh + shank lengths (no foot)."""
     L = p.lengths
@@ -222,7 +233,8 @@ def consistency(p, result, phases, stature=None):
     max and rms absolute values, the same relative to body weight m g (forces) and m g stature
     (moment), the OpenSim limits and whether they are met; in flight also the centre-of-mass
     acceleration error |a_com - (0, -g)| (max, rms [m/s^2]) and the angular momentum drift about the
-    centre of mass (max - min [kg m^2/s] and relative to the mean |H|).
+    centre of mass (max - min [kg m^2/s] and relative to the mean |H|) and the vertical acceleration of
+    the parabola fitted to the centre of mass positions (com_parabola_ay [m/s^2], -g if consistent).
     """
     stature = stature_estimate(p) if stature is None else float(stature)
     weight = p.total_mass * p.g
@@ -248,6 +260,10 @@ def consistency(p, result, phases, stature=None):
             err = np.hypot(acc[:, 0], acc[:, 1] + p.g)
             H = model.angular_momentum(p, result.q[mask], result.qd[mask])
             entry["com_acceleration_error"] = {"max": float(err.max()), "rms": float(np.sqrt(np.mean(err**2)))}
+            com = model.point_position(p, result.q[mask], "com")
+            if np.sum(mask) >= 4:
+                _, cy = fit_parabola(t[mask] - phases.takeoff, com)
+                entry["com_parabola_ay"] = float(cy[2])
             entry["angular_momentum"] = {"mean": float(H.mean()), "drift": float(H.max() - H.min()),
                                          "drift_relative": float((H.max() - H.min()) / max(abs(H.mean()), 1e-12))}
         out[name] = entry

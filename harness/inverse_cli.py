@@ -130,7 +130,8 @@ def summary_lines(summary, inv):
         f = summary["flight"]
         lines.append(f"flight: |a_com - (0,-g)| max {f['com_acceleration_error']['max']:.3g} m/s^2; angular "
                      f"momentum {f['angular_momentum']['mean']:.4g} kg m^2/s, drift "
-                     f"{f['angular_momentum']['drift']:.3g} ({100 * f['angular_momentum']['drift_relative']:.2g} %)")
+                     f"{f['angular_momentum']['drift']:.3g} ({100 * f['angular_momentum']['drift_relative']:.2g} %); "
+                     f"fitted CoM parabola a_y {f.get('com_parabola_ay', float('nan')):.4g} m/s^2")
     return lines
 
 

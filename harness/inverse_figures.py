@@ -102,14 +102,6 @@ def residual_figure(path, inv, res):
     return _save(fig, path)
 
 
-def fit_parabola(t, com):
-    """Least-squares flight path x = x0 + vx t, y = y0 + vy t + a t^2 / 2; returns coefficients and fitted a [m/s^2]."""
-    A = np.stack([np.ones_like(t), t, 0.5 * t**2], axis=1)
-    cy = np.linalg.lstsq(A, com[:, 1], rcond=None)[0]
-    cx = np.linalg.lstsq(A[:, :2], com[:, 0], rcond=None)[0]
-    return cx, cy
-
-
 def com_figure(path, inv, res):
     """Centre of mass path over the window and the parabola fitted to its flight samples (paper Fig. 4)."""
     p = inv.params
@@ -123,7 +115,7 @@ def com_figure(path, inv, res):
     ax.plot(com_s[:, 0], com_s[:, 1], ".", color="tab:blue", ms=3)
     if flight.sum() >= 3:
         tf = res.time[flight] - inv.phases.takeoff
-        cx, cy = fit_parabola(tf, com_s[flight])
+        cx, cy = inverse.fit_parabola(tf, com_s[flight])
         tt = np.linspace(0.0, inv.phases.landing - inv.phases.takeoff, 200)
         ax.plot(cx[0] + cx[1] * tt, cy[0] + cy[1] * tt + 0.5 * cy[2] * tt**2, color="k", ls="--", lw=1.0,
                 label=f"fitted flight parabola (a_y = {cy[2]:.3f} m/s^2, g = {p.g:g})")
