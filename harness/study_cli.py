@@ -42,7 +42,8 @@ def run(args):
         raise ValueError(f"--workers {args.workers}: expected at least 1")
     study = load_study(args.study_file)
     setup = load_setup(args.recording, study, body=args.body, engine=args.engine, torques=args.torques)
-    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{args.workers or 'one per core'} local processes"
+    where = (f"the Dask scheduler at {args.scheduler}" if args.scheduler
+             else f"{args.workers} local processes" if args.workers else "local processes, one per core")
     print(f"study {study.name}: {len(study.runs)} runs, engine {setup.engine}, on {where}", file=sys.stderr)
     summary = run_study(study, setup, args.out, workers=args.workers, scheduler=args.scheduler,
                         progress=not args.quiet, fresh=args.fresh, retry_failed=args.retry_failed)

@@ -1,7 +1,8 @@
 """Figures of a study's results: each outcome against each perturbation, one line per joint; all runs.
 
 outcomes.png: columns = perturbation kinds (gain [-], shift [ms], noise sigma [N m], switch-off
-start [s]), rows = rotation error [deg], landing time [s], travel [m], peak bed force [N]. A run
+start [s]), rows = rotation error [deg], landing time [s], travel [m], hip flexion at landing [deg]
+and peak bed force [N] (only when some run has one: a study from the take-off has none). A run
 enters a column when it perturbs only that kind and, within it, one joint (or all joints by the
 same amount: the line "all"); the nominal run sits at gain 1, shift 0 and sigma 0 of every line.
 Runs that combine kinds appear only in runs.png, a bar per run of its rotation error, coloured
@@ -24,7 +25,9 @@ from .study_store import read_results  # noqa: E402
 KIND_AXES = {"gain": ("gain [-]", 1.0), "shift": ("time shift [ms]", 1e3), "noise": ("noise sigma [N m]", 1.0),
              "off": ("switch-off start [s]", 1.0)}
 ROWS = (("rotation_error_rad", "rotation error [deg]", 180.0 / math.pi), ("landing_time_s", "landing time [s]", 1.0),
-        ("travel_m", "horizontal travel [m]", 1.0), ("peak_bed_force_N", "peak bed force [N]", 1.0))
+        ("travel_m", "horizontal travel [m]", 1.0),
+        ("landing_hip_flexion_rad", "hip flexion at landing [deg]", 180.0 / math.pi),
+        ("peak_bed_force_N", "peak bed force [N]", 1.0))
 CLASS_COLOURS = {"completed": "tab:green", "under-rotated": "tab:blue", "over-rotated": "tab:red", "failed": "0.5"}
 JOINT_COLOURS = dict(zip(JOINTS + ("all",), ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple",
                                               "tab:brown", "black")))
@@ -86,7 +89,8 @@ def plot_results(results_csv, out_dir, tolerance=None):
 
 
 def _sweeps(rows, nominal, kinds, tolerance, path):
-    fig, axes = plt.subplots(len(ROWS), len(kinds), figsize=(3.6 * len(kinds), 2.3 * len(ROWS)),
+    shown = [row for row in ROWS if any(math.isfinite(r[row[0]]) for r in rows)] or list(ROWS[:1])
+    fig, axes = plt.subplots(len(shown), len(kinds), figsize=(3.6 * len(kinds), 2.3 * len(shown)),
                              squeeze=False, sharex="col")
     for c, kind in enumerate(kinds):
         xlabel, xscale = KIND_AXES[kind]
@@ -100,12 +104,12 @@ def _sweeps(rows, nominal, kinds, tolerance, path):
                 pts += [(identity, r) for r in nominal]
             pts.sort(key=lambda p: p[0])
             colour = JOINT_COLOURS.get(s.split()[0], None)
-            for i, (key, label, scale) in enumerate(ROWS):
+            for i, (key, label, scale) in enumerate(shown):
                 ax = axes[i, c]
                 xs = [x * xscale for x, r in pts if r["class"] != "failed"]
                 ys = [r[key] * scale for _, r in pts if r["class"] != "failed"]
                 ax.plot(xs, ys, "-o", ms=3, lw=1, color=colour, label=s)
-        for i, (key, label, scale) in enumerate(ROWS):
+        for i, (key, label, scale) in enumerate(shown):
             ax = axes[i, c]
             if key == "rotation_error_rad" and tolerance:
                 ax.axhspan(-tolerance * scale, tolerance * scale, color="tab:green", alpha=0.1, lw=0)

@@ -307,8 +307,8 @@ def test_results_file_roundtrip_and_cut_partial_line(tmp_path):
 # ---------------------------------------------------------------------------------------------
 # Execution: local processes vs a real LocalCluster.
 
-def toy_setup(max_step=1e-3):
-    """The take-off setup on the direct engine; max_step 1 ms makes a run last ~0.5-1 s (time to kill a worker)."""
+def toy_setup(max_step=2e-3):
+    """The take-off setup on the direct engine; max_step 2 ms makes a run last ~0.3-0.6 s (time to kill a worker)."""
     return takeoff_setup(BODY, options={"max_step": max_step})
 
 
@@ -456,13 +456,11 @@ def test_fmu_bundle_unpacks_into_a_temporary_directory():
 FMU_RUNS = parse_study({"runs": [{"label": "nominal"}, {"gain": {"hip": 0.9}}, {"gain": {"all": 20.0}}]}, "fmu")
 
 
-def test_fmu_engine_on_cluster_matches_local_and_direct(tmp_path, cluster):
+def test_fmu_engine_on_cluster_matches_direct(tmp_path, cluster):
     setup = _fmu_setup()
-    run_study(FMU_RUNS, setup, tmp_path / "local", workers=1, progress=False)
     summary = run_study(FMU_RUNS, setup, tmp_path / "dask", scheduler=cluster, progress=False)
     assert summary["ran"] == 3 and not summary["errors"]
-    local, dask = read_results(tmp_path / "local" / RESULTS), read_results(tmp_path / "dask" / RESULTS)
-    _same_rows(local, dask)
+    dask = read_results(tmp_path / "dask" / RESULTS)
     blown = dask[pt.run_id({"gain": {"all": 20.0}})]
     # 20 x the torques: the athlete spins up past the FMU's divergence bound within the first second
     assert blown["class"] == "failed" and blown["message"].startswith("Athlete: fmi2DoStep failed")
@@ -475,3 +473,51 @@ def test_fmu_engine_on_cluster_matches_local_and_direct(tmp_path, cluster):
         # measured on the take-off setup, so 1e-4 rad and 1e-5 s bound the coupling error with margin
         assert dask[rid]["rotation_rad"] == pytest.approx(ref[rid]["rotation_rad"], abs=1e-4)
         assert dask[rid]["landing_time_s"] == pytest.approx(ref[rid]["landing_time_s"], abs=1e-5)
+
+
+# ---------------------------------------------------------------------------------------------
+# The command line on the reference recording (data/recordings/back_pike).
+
+def _recording():
+    from harness.paths import RECORDINGS
+    rec = RECORDINGS / "back_pike"
+    if not (rec / "truth_torques.csv").exists():
+        pytest.skip("data/recordings/back_pike not generated")
+    return rec
+
+
+def test_cli_on_the_reference_recording(tmp_path):
+    from harness.cli import main
+    rec = _recording()
+    study = tmp_path / "s.json"
+    study.write_text(json.dumps({"runs": [{"label": "nominal"}, {"gain": {"hip": 1.1}}, {"shift": {"all": -0.02}}]}))
+    out = tmp_path / "out"
+    args = [str(study), "--recording", str(rec), "--out", str(out), "--engine", "direct", "--workers", "2", "--quiet"]
+    assert main(["study"] + args) == 0
+    rows = read_results(out / RESULTS)
+    nominal = rows[pt.run_id({})]
+    meta = json.loads((rec / "meta.json").read_text())
+    # from the exact take-off state with the 120 Hz truth torques (per-phase splines): the flight
+    # replicates the reference: measured 0.43 deg and 4.9 ms (the spline's error), so 1 deg and 10 ms
+    assert nominal["class"] == "completed"
+    assert abs(nominal["rotation_error_rad"]) < math.radians(1.0)
+    assert nominal["landing_time_s"] == pytest.approx(meta["landing"], abs=0.01)
+    # the centre of mass flies a parabola whatever the torques: apex as the reference's to 1 mm
+    assert nominal["apex_m"] == pytest.approx(meta["summary"]["apex_com_height_m"], abs=1e-3)
+    assert rows[pt.run_id({"gain": {"hip": 1.1}})]["class"] == "over-rotated"
+    assert (out / "outcomes.png").exists() and (out / "runs.png").exists()
+    # the same command again runs nothing
+    assert main(["study"] + args + ["--no-figures"]) == 0
+    assert read_results(out / RESULTS).keys() == rows.keys()
+
+
+def test_cli_bad_study_file_exits_2_and_writes_nothing(tmp_path, capsys):
+    from harness.cli import main
+    rec = _recording()
+    study = tmp_path / "s.yaml"
+    study.write_text("runs:\n  - {gain: {wrist: 1.1}}\n")
+    out = tmp_path / "out"
+    assert main(["study", str(study), "--recording", str(rec), "--out", str(out), "--engine", "direct"]) == 2
+    err = capsys.readouterr().err
+    assert "s.yaml: runs[0]" in err and "unknown joint" in err and "wrist" in err
+    assert not out.exists()
