@@ -4,10 +4,10 @@ Layout (FMI cross-check rules): one folder per model with `<Model>_ref.csv` (the
 `time` first, then the outputs), `<Model>_ref.opt` (StartTime, StopTime, StepSize, RelTol),
 `<Model>_in.csv` when the model has inputs, and a README.md saying how the reference was made.
 Models: Athlete (the FMU alone: prescribed torques, no bed), Bed (the FMU alone: a prescribed ankle
-motion through the canvas) and Somersault (the coupled system of build/Somersault.ssp driven by
-the tabulated joint torques). Athlete and Bed references are made by fmpy.simulate_fmu, which
-reads the inputs at the communication points from `<Model>_in.csv` (linear interpolation), as
-any importing tool would; the Somersault reference by our master (harness/master.py).
+motion through the canvas) and Somersault (the coupled system of Somersault.ssp driven by the
+tabulated joint torques). The Athlete reference is made by fmpy.simulate_fmu (inputs of each
+communication point held over its step); the Bed reference reads the outputs right after setting
+each time's inputs (direct feedthrough); the Somersault reference is our master's (harness/master.py).
 
 `compare` uses fmpy.util.validate_signal's band (a tube around the reference, `dx` band samples
 wide out of 1000 and `dy` times the signal's range high). Our default is stricter than fmpy's
@@ -134,22 +134,39 @@ def athlete_reference(athlete_fmu, stop=1.0, step=1e-3):
     return inputs, res
 
 
-def bed_reference(bed_fmu, stop=1.0, step=1e-3):
-    """(inputs, reference) of Bed alone: the ankle dips 0.4 m into the canvas and comes back out."""
-    from fmpy import simulate_fmu
+def bed_inputs(stop=1.0, step=1e-3):
+    """Bed_in.csv: the ankle dips 0.4 m into the canvas and comes back out (structured array)."""
     t = np.round(np.arange(0.0, stop + 0.5 * step, step), 12)
     w = np.pi / stop
     cols = {"time": t, "ankle_x": 0.05 * t, "ankle_y": 0.1 - 0.5 * np.sin(w * t),
             "ankle_vx": np.full_like(t, 0.05), "ankle_vy": -0.5 * w * np.cos(w * t),
             "phi_foot": np.pi / 2 + 0.2 * np.sin(2 * w * t), "w_foot": 0.4 * w * np.cos(2 * w * t)}
-    inputs = _structured(cols)
-    res = simulate_fmu(str(bed_fmu), start_time=0.0, stop_time=stop, step_size=step, output_interval=step,
-                       input=inputs, output=["bed_Rx", "bed_Ry", "bed_MA", "in_contact", "deflection"],
-                       fmi_type="CoSimulation")
-    out = np.zeros(res.size, dtype=[(n, "f8") for n in res.dtype.names])
-    for n in res.dtype.names:
-        out[n] = res[n]
-    return inputs, out
+    return _structured(cols)
+
+
+BED_OUTPUTS = ("bed_Rx", "bed_Ry", "bed_MA", "in_contact", "deflection")
+
+
+def bed_reference(bed_fmu, stop=1.0, step=1e-3):
+    """(inputs, reference) of Bed alone. At every communication point the inputs of that time are
+    set and the outputs read (direct feedthrough: they answer the same time's inputs), then doStep."""
+    from . import master
+    inputs = bed_inputs(stop, step)
+    names = [n for n in inputs.dtype.names if n != "time"]
+    bed = master.Slave(bed_fmu, "Bed")
+    rows = []
+    try:
+        bed.instantiate(0.0)
+        bed.initialize({}, 0.0, stop)
+        for i, t in enumerate(inputs["time"]):
+            bed.time = float(t)
+            bed.set(names, [inputs[n][i] for n in names])
+            rows.append((float(t),) + tuple(bed.get_flags(list(BED_OUTPUTS))))
+            if i + 1 < inputs.size:
+                bed.do_step(float(t), float(inputs["time"][i + 1] - t))
+    finally:
+        bed.close()
+    return inputs, np.array(rows, dtype=[(n, "f8") for n in ("time",) + BED_OUTPUTS])
 
 
 README = """# {model}: cross-check reference
@@ -191,12 +208,14 @@ def write_fmu_references(out_dir, athlete_fmu, bed_fmu):
         "Athlete.fmu alone from its default start (default body, 0.05 m above the bed falling at 6 m/s, "
         "no bed reaction: it falls through the canvas), driven by smooth joint torques [N m] from "
         "`Athlete_in.csv`; outputs q [m, rad], rates [m/s, rad/s], ankle and centre of mass [m], "
-        "angular momentum [kg m2/s], energy [J]."), "fmpy.simulate_fmu, CoSimulation, 1 ms step.", inputs)
+        "angular momentum [kg m2/s], energy [J]. The inputs of each communication point are held over the "
+        "step that starts there."), "fmpy.simulate_fmu, CoSimulation, 1 ms step.", inputs)
     inputs, ref = bed_reference(bed_fmu)
     b = write_model(out_dir, "Bed", ref, (0.0, 1.0, 1e-3), (
         "Bed.fmu alone with the paper's coefficients; the ankle (`Bed_in.csv`) dips 0.4 m into the "
-        "canvas and comes out again; outputs bed_Rx, bed_Ry [N], bed_MA [N m], in_contact, deflection [m]."),
-        "fmpy.simulate_fmu, CoSimulation, 1 ms step.", inputs)
+        "canvas and comes out again; outputs bed_Rx, bed_Ry [N], bed_MA [N m], in_contact, deflection [m] "
+        "read at each communication point right after that time's inputs are set (direct feedthrough)."),
+        "harness/crosscheck.py through fmpy's FMU2Slave, 1 ms step.", inputs)
     return [a, b]
 
 
@@ -218,3 +237,73 @@ def write_system_reference(out_dir, result, torque_table, coupling, where):
         f"harness/master.py, {coupling.scheme} coupling, {coupling.step * 1e3:g} ms communication step "
         "(Gauss-Seidel: athlete outputs -> bed -> athlete inputs; torques and the bed read at the step "
         "midpoint; see that module).", torque_table)
+
+
+class TableTorque:
+    """Joint torques [N m] linear between the rows of a table (time, tau_* columns), as an
+    importing tool reads `<Model>_in.csv`."""
+
+    def __init__(self, table):
+        from somersault_physics.model import JOINTS
+        self.t = np.asarray(table["time"], dtype=float)
+        self.tau = np.stack([np.asarray(table[f"tau_{j}"], dtype=float) for j in JOINTS], -1)
+
+    def __call__(self, t):
+        return np.array([np.interp(t, self.t, self.tau[:, j]) for j in range(6)])
+
+
+SYSTEM_SPAN = 0.15  # [s] of the support phase from the touchdown: heavy contact, before any buckling
+
+
+def system_case(case_dir=None, span=SYSTEM_SPAN, step=1e-3):
+    """(system, torque table, coupling, t0, t1) of the coupled reference: the back pike from the
+    smoothed touchdown state, open loop, the inverse-dynamics torques tabulated every `step`."""
+    from somersault_physics.model import JOINTS
+
+    from . import master
+    from .paths import BED_FILE, RECORDINGS
+    from .replicate_cli import prepare
+    case_dir = Path(case_dir or RECORDINGS / "back_pike")
+    case, _ = prepare(case_dir / "recording.csv", case_dir / "body.json", BED_FILE, 1000.0)
+    t0 = case.phases.touchdown
+    t1 = t0 + span
+    t = t0 + np.arange(int(round(span / step)) + 1) * step
+    cols = {"time": t}
+    tau = np.array([case.torque(x) for x in t])
+    for j, name in enumerate(JOINTS):
+        cols[f"tau_{name}"] = tau[:, j]
+    table = _structured(cols)
+    return case.system.with_start(case.start(t0)), table, master.Coupling(step=step), t0, t1
+
+
+def write_all(out_dir, force=False, case_dir=None):
+    """Athlete, Bed and Somersault cross-check folders under out_dir (CLI: check --write-references)."""
+    import shutil
+    import tempfile
+
+    from . import master, ssp
+    from .paths import ATHLETE_FMU, BED_FMU
+    out_dir = Path(out_dir)
+    if out_dir.exists() and any(out_dir.iterdir()) and not force:
+        raise ValueError(f"{out_dir} exists and is not empty; pass --force to replace it")
+    for f in (ATHLETE_FMU, BED_FMU):
+        if not f.is_file():
+            raise ValueError(f"{f}: no such FMU; run ./build.sh first")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent if out_dir.parent.exists() else None))
+    try:
+        write_fmu_references(tmp, ATHLETE_FMU, BED_FMU)
+        system, table, coupling, t0, t1 = system_case(case_dir)
+        res = master.run(system, t0, t1, TableTorque(table), coupling=coupling)
+        if res.partial:
+            raise RuntimeError(f"the coupled reference run failed: {res.failure}")
+        d = write_system_reference(tmp, res.data, table, coupling,
+                                   f"the bundled back pike (data/recordings/back_pike) from the smoothed state "
+                                   f"at the touchdown (t = {t0:g} s), the first {t1 - t0:g} s of the support phase.")
+        ssp.write(system, d / "Somersault.ssp", coupling, t0, t1)
+        if out_dir.exists():
+            shutil.rmtree(out_dir)
+        tmp.rename(out_dir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"wrote {out_dir}/Athlete, {out_dir}/Bed, {out_dir}/Somersault (with Somersault.ssp)")
+    return 0

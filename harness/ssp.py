@@ -159,3 +159,17 @@ class Package:
                                         max_iter=int(m.get("maxIter")),
                                         contact_step=None if cs is None else float(cs))
         return system, coupling, start, stop
+
+
+def write_default(path=None, case_dir=None):
+    """build/Somersault.ssp: the back pike body, the smoothed touchdown state, the whole jump."""
+    from .paths import BED_FILE, BUILD, RECORDINGS
+    from .replicate_cli import prepare
+    case_dir = Path(case_dir or RECORDINGS / "back_pike")
+    case, _ = prepare(case_dir / "recording.csv", case_dir / "body.json", BED_FILE, 1000.0)
+    a, b = case.phases.touchdown, case.phases.landing
+    return write(case.system.with_start(case.start(a)), Path(path or BUILD / "Somersault.ssp"), Coupling(), a, b)
+
+
+if __name__ == "__main__":
+    print(f"wrote {write_default()}")
