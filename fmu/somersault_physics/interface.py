@@ -1,6 +1,7 @@
 """The FMU interfaces of DESIGN.md as data: one source for the pythonfmu slaves, the native FMUs,
 the README table and the tests. The order of each list is the order of registration, so it fixes
-the value references (1-based position in ATHLETE / BED, as pythonfmu numbers them from 0).
+the value references: a variable's value reference is its 0-based index in ATHLETE / BED (pythonfmu
+numbers variables in registration order from 0; only ModelStructure indices are 1-based).
 
 Each entry: (name, causality, unit, description, start). causality is "parameter", "input" or
 "output"; start is the default for parameters and inputs (outputs are calculated).
