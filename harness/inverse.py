@@ -22,7 +22,7 @@ API (the master calls these):
         bed (n, 3) [Rx N, Ry N, MA N m], contact (n,) bool
     eq6_torques(p, q, qd, qdd, reaction) -> (n, 6) [N m]
     eq7_residuals(p, q, qd, qdd, reaction) -> (n, 3) [N, N, N m]
-    consistency(p, result, phases, stature=None) -> dict of the Eq. 7 summary (see that function)
+    consistency(p, result, phases, stature=None, exclude=0.0) -> dict of the Eq. 7 summary (see that function)
 """
 
 from dataclasses import dataclass
@@ -136,6 +136,11 @@ class InverseDynamics:
     bed_fit: object = None      # SupportFits of measured bed_dx, bed_dy, bed_theta, or None
 
     @property
+    def takeoff_exclusion(self):
+        """Half-width [s] around take-off left out of the accuracy and consistency figures: 2 samples."""
+        return 2.0 * self.fit.h
+
+    @property
     def window(self):
         """Analysed window (touchdown, landing) [s]."""
         return self.phases.touchdown, self.phases.landing
@@ -225,10 +230,13 @@ def stature_estimate(p):
     return L["l1"] + L["head"] + L["l2"] + L["l3"]
 
 
-def consistency(p, result, phases, stature=None):
+def consistency(p, result, phases, stature=None, exclude=0.0):
     """Summary of the Eq. 7 check on an InverseResult over the analysed window (touchdown .. landing).
 
-    Support is touchdown <= t < takeoff, flight takeoff <= t < landing (phases.Phases).
+    Support is touchdown <= t < takeoff, flight takeoff <= t < landing (phases.Phases), leaving out
+    times closer than `exclude` [s] to take-off (InverseDynamics.takeoff_exclusion: 2 samples, as the
+    accuracy figure does; the jump there lies between two samples). The largest residuals including
+    those times are reported too ("max_all").
     Returns a dict with, per phase ("support", "flight") and quantity (res_x, res_y [N], res_moment [N m]):
     max and rms absolute values, the same relative to body weight m g (forces) and m g stature
     (moment), the OpenSim limits and whether they are met; in flight also the centre-of-mass
@@ -243,10 +251,13 @@ def consistency(p, result, phases, stature=None):
     t = result.time
     masks = (("support", (t >= phases.touchdown) & (t < phases.takeoff)),
              ("flight", (t >= phases.takeoff) & (t < phases.landing)))
-    for name, mask in masks:
+    kept = np.abs(t - phases.takeoff) >= exclude
+    for name, full in masks:
+        mask = full & kept
         if not np.any(mask):
             continue
         r = result.residual[mask]
+        r_all = np.abs(result.residual[full]).max(axis=0)
         scale = np.array([weight, weight, weight * stature])
         entry = {}
         for j, key in enumerate(("res_x", "res_y", "res_moment")):
@@ -254,7 +265,7 @@ def consistency(p, result, phases, stature=None):
             limit = OPENSIM_MOMENT_LIMIT if j == 2 else OPENSIM_FORCE_LIMIT
             entry[key] = {"max": float(a.max()), "rms": float(np.sqrt(np.mean(a**2))),
                           "max_relative": float(a.max() / scale[j]), "limit": limit,
-                          "met": bool(a.max() <= limit)}
+                          "met": bool(a.max() <= limit), "max_all": float(r_all[j])}
         if name == "flight":
             acc = com_acceleration(p, result.q[mask], result.qd[mask], result.qdd[mask])
             err = np.hypot(acc[:, 0], acc[:, 1] + p.g)

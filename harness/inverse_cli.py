@@ -123,9 +123,10 @@ def summary_lines(summary, inv):
             continue
         e = summary[name]
         parts = [f"{k} max {e[k]['max']:.1f} ({100 * e[k]['max_relative']:.2g} % of {rel}; rms {e[k]['rms']:.1f}, "
-                 f"limit {e[k]['limit']:g})"
+                 f"limit {e[k]['limit']:g}; {e[k]['max_all']:.1f} with the take-off samples)"
                  for k, rel in (("res_x", "BW"), ("res_y", "BW"), ("res_moment", "BW x stature"))]
-        lines.append(f"Eq. 7 residuals in {name} [N, N, N m]: " + "; ".join(parts))
+        lines.append(f"Eq. 7 residuals in {name} [N, N, N m] (without 2 samples each side of take-off): "
+                     + "; ".join(parts))
     if "flight" in summary:
         f = summary["flight"]
         lines.append(f"flight: |a_com - (0,-g)| max {f['com_acceleration_error']['max']:.3g} m/s^2; angular "
@@ -148,7 +149,7 @@ def run(args):
         raise InputError(f"{args.recording}: {exc}") from None
     times = output_times(rec, inv, args.grid_hz)
     res = inv.evaluate(times)
-    summary = inverse.consistency(p, res, inv.phases)
+    summary = inverse.consistency(p, res, inv.phases, exclude=inv.takeoff_exclusion)
     summary["phases"] = inv.phases.as_dict()
     summary["smoothing_lam"] = dict(zip(model.COORDINATES, (float(v) for v in inv.fit.lam)))
     summary["notes"] = list(rec.notes)

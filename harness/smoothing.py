@@ -23,8 +23,9 @@ functions; both were less accurate.)
 
 The smoothing parameter lam is chosen per column, either by generalised cross-validation (GCV,
 Wahba 1990; the default, as make_smoothing_spline does) or from a given noise level sigma by
-Reinsch's criterion sum (r_i - s(t_i))^2 = n sigma^2. Both are evaluated for many lam at once in the
-Demmler-Reinsch basis of the uniform grid at the median spacing (DST-I sines; exact but for two
+Reinsch's criterion sum (y_i - fit_i)^2 = n sigma^2: first for the partially linear model, then once
+more for the data less the chosen jump terms. Both criteria are evaluated for many lam at once in
+the Demmler-Reinsch basis of the uniform grid at the median spacing (DST-I sines; exact but for two
 rank-one end terms), so choosing costs one fast sine transform. The fit itself is exact on the
 actual sample times: one banded solve per column (Reinsch's algorithm) and the natural cubic spline
 through the smoothed values, identical to make_smoothing_spline's result for the same lam
@@ -161,7 +162,10 @@ def _select(kappa, z, Zx, n, noise, log10_lam):
 
 
 def _select_on(kappa, z, Zx, n, noise, log10_lam):
-    """Best lam (ncol,) on one grid of log10 lam: GCV minimum or Reinsch's criterion."""
+    """Best lam (ncol,) on one grid of log10 lam: GCV minimum or Reinsch's criterion.
+
+    z : (m, ncol) data and Zx : (m, k) jump columns (fitted with the spline) in the Demmler-Reinsch basis.
+    """
     lam = 10.0 ** log10_lam                                          # (L,)
     D = 1.0 / (1.0 + lam[:, None] * kappa[None, :])                   # (L, m)
     # residual r = lam Q gamma: |r|^2 = sum lam^2 kappa D^2 z^2; hat-matrix trace n - sum lam kappa D
@@ -184,6 +188,29 @@ def _select_on(kappa, z, Zx, n, noise, log10_lam):
         ok = rss <= target[None, :]
         best = np.where(ok.any(axis=0), lam.size - 1 - np.argmax(ok[::-1], axis=0), 0)
     return lam[best]
+
+
+def _exact_fit(bands, u, t, y, X, breaks, lam, h):
+    """Reinsch fit for given lam (ncol,), one banded solve per column: jumps (k, ncol), remainder r, residual.
+
+    The spline of r = y - X c has gamma = gamma_y - gamma_X c; c minimises the s''' jumps near the breaks.
+    """
+    n, ncol = y.shape
+    k = X.shape[1]
+    qr, qx = q_transpose(bands, y), q_transpose(bands, X)
+    gamma = np.empty((n - 2, ncol))
+    c = np.zeros((k, ncol))
+    near = np.zeros(n - 2, dtype=bool)
+    for b in breaks:
+        near |= np.abs(t[1:-1] - b) <= NEAR * h
+    for col in range(ncol):
+        sol = scipy.linalg.solveh_banded(penalty_banded(bands, lam[col]),
+                                         np.concatenate([qr[:, col:col + 1], qx], axis=1))
+        if k:
+            jy, jx = third_jumps(sol[:, :1], u)[near], third_jumps(sol[:, 1:], u)[near]
+            c[:, col] = np.linalg.lstsq(jx, jy[:, 0], rcond=None)[0]
+        gamma[:, col] = sol[:, 0] - sol[:, 1:] @ c[:, col]
+    return c, y - X @ c, lam[None, :] * q_times(bands, gamma)
 
 
 def fit(t, y, noise=None, breaks=(), log10_lam=LOG10_LAM, lam=None):
@@ -219,32 +246,23 @@ def fit(t, y, noise=None, breaks=(), log10_lam=LOG10_LAM, lam=None):
                              if np.sum(t < b) >= MIN_SIDE and np.sum(t >= b) >= MIN_SIDE), dtype=float)
     X = jump_basis(t, breaks)                                               # (n, 2k) [s^2, s^3]
     k = X.shape[1]
+    bands = reinsch_bands(u)
     if lam is None:
+        # 1. lam of the partially linear model (jumps fitted with the spline); 2. the jumps of the
+        # smoothest join at that lam; 3. lam again for the data less those jumps, taken as given.
+        # Step 3 matters for noise-free data, where step 1 over-smooths (on the back pike: GCV
+        # lam 10^-1.8 -> interpolation, torque error 0.32 % -> 0.17 % of peak).
         kappa, scale = uniform_spectrum(n - 2)
         d2 = np.concatenate([y, X], axis=1)
         d2 = d2[:-2] - 2.0 * d2[1:-1] + d2[2:]
         z = scipy.fft.dst(d2, type=1, norm="ortho", axis=0) * scale[:, None]
         lam = _select(kappa, z[:, :ncol], z[:, ncol:], n, noise, log10_lam)
-    lam = np.array(np.broadcast_to(np.asarray(lam, dtype=float), (ncol,)))
-    # exact Reinsch fit on the actual knots, one banded solve per column: g = r - lam Q gamma
-    bands = reinsch_bands(u)
-    qr, qx = q_transpose(bands, y), q_transpose(bands, X)
-    gamma = np.empty((n - 2, ncol))
-    c = np.zeros((k, ncol))
-    near = np.zeros(n - 2, dtype=bool)
-    for b in breaks:
-        near |= np.abs(t[1:-1] - b) <= NEAR * h
-    for col in range(ncol):
-        # gamma of y and of every jump column; the spline of y - X c has gamma_y - gamma_X c
-        sol = scipy.linalg.solveh_banded(penalty_banded(bands, lam[col]),
-                                         np.concatenate([qr[:, col:col + 1], qx], axis=1))
         if k:
-            jy, jx = third_jumps(sol[:, :1], u)[near], third_jumps(sol[:, 1:], u)[near]
-            c[:, col] = np.linalg.lstsq(jx, jy[:, 0], rcond=None)[0]
-        gamma[:, col] = sol[:, 0] - sol[:, 1:] @ c[:, col]
-    jumps = c
-    r = y - X @ c
-    resid = lam[None, :] * q_times(bands, gamma)
+            jumps = _exact_fit(bands, u, t, y, X, breaks, lam, h)[0]
+            z = z[:, :ncol] - z[:, ncol:] @ jumps
+            lam = _select(kappa, z, z[:, :0], n, noise, log10_lam)
+    lam = np.array(np.broadcast_to(np.asarray(lam, dtype=float), (ncol,)))
+    jumps, r, resid = _exact_fit(bands, u, t, y, X, breaks, lam, h)
     spline = CubicSpline(u, r - resid, axis=0, bc_type="natural")
     return SmoothFit(t0=float(t[0]), h=h, spline=spline, breaks=breaks, jumps=jumps, lam=lam,
                      noise=np.sqrt(np.mean(resid**2, axis=0)), t_min=float(t[0]), t_max=float(t[-1]))

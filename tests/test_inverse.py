@@ -87,7 +87,7 @@ def test_consistency_of_noise_free_reference(case_dir):
     rec = recording.read_recording(case_dir / "recording.csv")
     inv = inverse.prepare_recording(rec, p, coef)
     res = inv.evaluate(rec.time)
-    summary = inverse.consistency(p, res, inv.phases)
+    summary = inverse.consistency(p, res, inv.phases, exclude=inv.takeoff_exclusion)
     for phase in ("support", "flight"):
         for key in ("res_x", "res_y", "res_moment"):
             assert summary[phase][key]["met"], (phase, key, summary[phase][key])
