@@ -350,7 +350,10 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     b_in = [b for _, b in system.athlete_to_bed]
     b_out = [b for b, _ in system.bed_to_athlete]
     a_in_bed = [a for _, a in system.bed_to_athlete]
-    a_read = list(dict.fromkeys(list(STATE) + list(ATHLETE_EXTRA) + a_out))
+    # Read per step only what the coupling needs; com, angular momentum and energy are derived
+    # from the state afterwards (the same somersault_physics functions the FMU uses), which
+    # spares the FMU computing them at every step.
+    a_read = list(dict.fromkeys(list(STATE) + ["ankle_x", "ankle_y", "ankle_vx", "ankle_vy"] + a_out))
     idx = {n: i for i, n in enumerate(a_read)}
     rate_idx = [idx[RATE_OF[n]] if RATE_OF.get(n) in idx else None for n in a_out]
     sig_idx = [idx[n] for n in a_out]
@@ -432,8 +435,9 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     finally:
         athlete.close()
         bed.close()
-    stats["wall_time"] = _time.perf_counter() - wall0
     data = np.array(rows, dtype=RESULT_DTYPE) if rows else np.zeros(0, dtype=RESULT_DTYPE)
+    _derived(data, system.athlete_parameters)
+    stats["wall_time"] = _time.perf_counter() - wall0
     return Result(data=data, partial=failure is not None, failure=failure, stats=stats)
 
 
@@ -480,6 +484,25 @@ def _iterate(athlete, bed, t, h, y0, reaction, tau_ff, tau_fb, feedback, a_read,
         return reaction, tau_fb, coupling.max_iter + 1
     finally:
         athlete.free_state(state)
+
+
+def _derived(data, athlete_parameters):
+    """Fill com_x, com_y, angular_momentum, energy of a result from its states (batched)."""
+    if data.size == 0:
+        return
+    from somersault_physics import model
+    from somersault_physics.body import Body
+    p = model.params_from_body(Body.from_parameters(athlete_parameters, name="Athlete parameters"),
+                               athlete_parameters.get("g", model.G_DEFAULT))
+    q = np.stack([data[n] for n in COORDINATES], -1)
+    qd = np.stack([data[n] for n in RATES], -1)
+    ok = np.all(np.isfinite(q), -1) & np.all(np.isfinite(qd), -1)
+    if not np.any(ok):
+        return
+    com = model.point_position(p, q[ok], "com")
+    data["com_x"][ok], data["com_y"][ok] = com[:, 0], com[:, 1]
+    data["angular_momentum"][ok] = model.angular_momentum(p, q[ok], qd[ok])
+    data["energy"][ok] = model.energy(p, q[ok], qd[ok])
 
 
 def _row(t, y, a_read, tau_ff, tau_fb, reaction, b_out, flags):

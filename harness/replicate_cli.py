@@ -268,8 +268,19 @@ def replicate(recording, body, bed, coupling, grid_hz, closed, noise, out_dir, f
         rf.errors_plot(out_dir / "errors.png", times, q_meas, runs, switches)
         rf.animation(out_dir / "animation.gif", case.p, times, q_meas, runs[-1][1], label=runs[-1][0])
     report["wall_time_s"] = time.perf_counter() - t_wall
-    (out_dir / "replication.json").write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    (out_dir / "replication.json").write_text(json.dumps(_finite(report), indent=2, default=_json_default) + "\n")
     return report
+
+
+def _finite(o):
+    """The report with inf/nan replaced by None (strict JSON)."""
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if isinstance(o, (float, np.floating)) and not math.isfinite(float(o)):
+        return None
+    return o
 
 
 def _json_default(o):

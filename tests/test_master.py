@@ -56,6 +56,16 @@ def test_integer_grid_finer_contact_step_and_result_layout(drop):
     assert np.any(np.isclose(dt, 1e-3)) and np.any(np.isclose(dt, 0.25e-3))
     assert np.all(np.isclose(dt[d["in_contact"][:-1] > 0], 0.25e-3))
     assert d["time"][-1] == 0.03
+    # derived columns (filled from the states by the master) equal the FMU's own outputs at the start
+    a = master.Slave(drop.athlete_fmu, "Athlete")
+    try:
+        a.instantiate(0.0)
+        a.initialize(drop.athlete_parameters, 0.0, 1.0)
+        fmu_values = a.get(["com_x", "com_y", "angular_momentum", "energy"])
+    finally:
+        a.close()
+    ours = [d[n][0] for n in ("com_x", "com_y", "angular_momentum", "energy")]
+    assert ours == pytest.approx(fmu_values, rel=1e-12, abs=1e-12)
 
 
 def test_fmu_failure_stops_with_time_and_message_and_frees_everything(drop, monkeypatch):

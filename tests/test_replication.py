@@ -94,3 +94,19 @@ def test_bad_input_exits_2(tmp_path, capsys):
     assert rc == 2
     assert "--closed-loop" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.skipif(not HAVE_CASE, reason="data/recordings/back_pike or the FMUs are missing")
+def test_closed_loop_coupling_error_back_pike():
+    """Closed loop through the support phase and into the flight at the default 1 ms step: the
+    co-simulation is within the issue's 1 mm and 0.05 deg of the monolithic solve_ivp with the same
+    torques and feedback (the bench measures 0.29 mm and 0.02 deg over the whole jump)."""
+    from harness import bench_master, master
+    from harness.replicate_cli import prepare
+    case, _ = prepare(CASE / "recording.csv", CASE / "body.json", paths.BED_FILE, 1000.0)
+    ph = case.phases
+    hip, ang, res, mono = bench_master.coupling_error(case, master.Coupling(), 90.0,
+                                                      (ph.touchdown, ph.takeoff + 0.1), rtol=1e-8)
+    assert [e for _, e in mono.stats["events"]][:1] == ["lift-off"]
+    assert not res.partial
+    assert hip <= 1e-3 and math.degrees(ang) <= 0.05
