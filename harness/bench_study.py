@@ -9,12 +9,14 @@ whole study (pool start and the results file included, the cluster's start not).
 one run of the benchmark on a shared machine. Target (issue 8): speed-up from 1 to 2 workers >= 1.7.
 """
 
+import os
 import tempfile
 import time
 from pathlib import Path
 
 from .paths import ATHLETE_FMU, BED_FMU, RECORDINGS
-from .study import parse_study, run_study
+from .study import RESULTS, parse_study, run_study
+from .study_store import read_results
 from .study_engine import FmuBundle, takeoff_setup
 
 TARGET_SPEEDUP = 1.7
@@ -39,13 +41,15 @@ def _case(n_runs):
 
 
 def _timed(study, setup, **kw):
+    """(study wall time [s], sum of the runs' wall times [s], sum of their CPU times [s])."""
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
         summary = run_study(study, setup, Path(d), progress=False, **kw)
         dt = time.perf_counter() - t0
+        rows = read_results(Path(d) / RESULTS).values()
     if summary["errors"] or summary["ran"] != len(study.runs):
         raise RuntimeError(f"benchmark study did not finish: {summary}")
-    return dt
+    return dt, sum(r["wall_s"] for r in rows), sum(r["cpu_s"] for r in rows)
 
 
 def run(quick=False):
@@ -54,10 +58,11 @@ def run(quick=False):
 
     n_runs, repeats = (6, 1) if quick else (12, 2)
     study, setup, what = _case(n_runs)
-    best = {}
+    best, busy = {}, {}
 
-    def keep(name, dt):
-        best[name] = min(best.get(name, float("inf")), dt)
+    def keep(name, timing):
+        if timing[0] < best.get(name, float("inf")):
+            best[name], busy[name] = timing[0], timing[1:]
 
     for _ in range(repeats):
         for w in (1, 2):
@@ -69,7 +74,8 @@ def run(quick=False):
             for _ in range(repeats):
                 keep(f"dask{w}", _timed(study, setup, scheduler=client))
     per_min = {k: n_runs / v * 60.0 for k, v in best.items()}
-    note = f"{n_runs} runs of {what}; best of {repeats}"
+    load = os.getloadavg()[0]
+    note = f"{n_runs} runs of {what}; best of {repeats}; load average {load:.1f} on {os.cpu_count()} cores"
     rows = []
     for key, label in (("local1", "local, 1 process"), ("local2", "local, 2 processes"),
                        ("dask1", "Dask LocalCluster, 1 worker"), ("dask2", "Dask LocalCluster, 2 workers")):
@@ -79,6 +85,17 @@ def run(quick=False):
         s = best[f"{kind}1"] / best[f"{kind}2"]
         rows.append(dict(area="study", quantity=f"speed-up 1 -> 2 workers, {label}", value=round(s, 3), unit="x",
                          target=f">= {TARGET_SPEEDUP}", met=bool(s >= TARGET_SPEEDUP), note=note))
+    # Diagnostics for a loaded machine: how many runs were in flight on average (sum of run wall
+    # times / study wall time; 2 = both workers always busy) and the CPU share a run got (CPU time /
+    # wall time; 1 = a whole core). Runs in flight ~2 with a CPU share ~0.5 means the workers ran in
+    # parallel but had to share the cores with other processes.
+    for key in ("dask1", "dask2", "local1", "local2"):
+        wall_sum, cpu_sum = busy[key]
+        where = f"{'Dask' if key.startswith('dask') else 'local'}, {key[-1]} worker{'s' if key[-1] == '2' else ''}"
+        rows.append(dict(area="study", quantity=f"runs in flight, {where}",
+                         value=round(wall_sum / best[key], 3), unit="runs", target="", met=None, note=note))
+        rows.append(dict(area="study", quantity=f"CPU share of a run, {where}",
+                         value=round(cpu_sum / wall_sum, 3), unit="core", target="", met=None, note=note))
     return rows
 
 

@@ -22,23 +22,29 @@ from .study_outcomes import outcomes
 
 def execute(setup, run):
     """Simulate one run; the results row (study_store.COLUMNS)."""
-    t_wall = time.perf_counter()
+    t_wall, t_cpu = time.perf_counter(), time.process_time()
     nominal = setup.nominal_torque()
     torque = perturb(nominal, run.spec, domain=nominal.domain)
     traj = simulate(setup, torque, breakpoints(run.spec))
     row = outcomes(setup, traj)
     row.update({"run_id": run.run_id, "label": run.label, "spec": run.spec_json,
-                "wall_s": time.perf_counter() - t_wall, "worker": f"{socket.gethostname()}:{os.getpid()}"})
+                "wall_s": time.perf_counter() - t_wall, "cpu_s": time.process_time() - t_cpu, "worker": f"{socket.gethostname()}:{os.getpid()}"})
     return row
 
 
 class Progress:
-    """A one-line progress bar on a stream (stderr): done/total, failed, elapsed and remaining time."""
+    """A one-line progress bar on a stream (stderr): done/total, failed, elapsed and remaining time.
+
+    On a terminal the line is redrawn in place; otherwise (a log file) a line is written at every
+    tenth of the runs, so logs stay short.
+    """
 
     def __init__(self, total, stream=sys.stderr, width=30, enabled=True):
         self.total, self.stream, self.width, self.enabled = total, stream, width, enabled
         self.done = self.failed = self.errors = 0
         self.t0 = time.perf_counter()
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self._last_decile = -1
         self._draw()
 
     def update(self, cls=None, error=False):
@@ -56,11 +62,19 @@ class Progress:
         eta = f", {dt / self.done * (self.total - self.done):.0f} s left" if 0 < self.done < self.total else ""
         extra = f", {self.failed} failed" if self.failed else ""
         extra += f", {self.errors} errors" if self.errors else ""
-        self.stream.write(f"\r[{bar:<{self.width}}] {self.done}/{self.total} runs{extra}, {dt:.0f} s{eta} ")
+        line = f"[{bar:<{self.width}}] {self.done}/{self.total} runs{extra}, {dt:.0f} s{eta}"
+        if self.tty:
+            self.stream.write(f"\r{line} ")
+        else:
+            decile = int(10 * frac)
+            if decile == self._last_decile:
+                return
+            self._last_decile = decile
+            self.stream.write(line + "\n")
         self.stream.flush()
 
     def close(self):
-        if self.enabled:
+        if self.enabled and self.tty:
             self.stream.write("\n")
             self.stream.flush()
 
@@ -81,7 +95,8 @@ def run_local(setup, runs, workers, on_result, on_error):
     """Run `runs` in `workers` local processes; on_result(row) / on_error(run, text) as each ends."""
     if not runs:
         return
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init, initargs=(setup,)) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init, initargs=(setup,))
+    try:
         futures = {pool.submit(_execute_local, r): r for r in runs}
         for fut in as_completed(futures):
             exc = fut.exception()
@@ -89,6 +104,9 @@ def run_local(setup, runs, workers, on_result, on_error):
                 on_error(futures[fut], f"{type(exc).__name__}: {exc}")
             else:
                 on_result(fut.result())
+    finally:
+        # interrupted (Ctrl-C) or failed: do not start the queued runs; the finished ones are written
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_dask(setup, runs, address, on_result, on_error, key_prefix="somersault-run"):

@@ -13,8 +13,8 @@ from pathlib import Path
 
 from .study_outcomes import OUTCOMES
 
-COLUMNS = ("run_id", "label", "class") + OUTCOMES + ("message", "spec", "wall_s", "worker")
-NUMERIC = OUTCOMES + ("wall_s",)
+COLUMNS = ("run_id", "label", "class") + OUTCOMES + ("message", "spec", "wall_s", "cpu_s", "worker")
+NUMERIC = OUTCOMES + ("wall_s", "cpu_s")
 
 
 def _cell(v):

@@ -288,7 +288,7 @@ def test_results_file_roundtrip_and_cut_partial_line(tmp_path):
     path = tmp_path / "results.csv"
     row = {c: "" for c in COLUMNS}
     row.update({k: 0.1 + 0.2 for k in COLUMNS if k.endswith(("_rad", "_s", "_m", "_N"))})
-    row.update(run_id="abc", label="x, y", spec='{"gain":{"hip":0.9}}', wall_s=1.0, worker="w")
+    row.update(run_id="abc", label="x, y", spec='{"gain":{"hip":0.9}}', wall_s=1.0, cpu_s=1.0, worker="w")
     row["class"] = "completed"
     with ResultsFile(path) as f:
         f.append(row)
@@ -316,7 +316,7 @@ SIX = parse_study({"name": "six", "runs": [
     {"label": "nominal"}, {"gain": {"hip": 0.9}}, {"gain": {"shoulder": 1.1}}, {"shift": {"all": 0.02}},
     {"off": {"elbow": {"start": 0.3, "duration": 0.1}}},
     {"noise": {"sigma": {"hip": 5.0}, "seed": 1}, "gain": {"hip": 1.05}}]}, "six")
-COMPARED = [c for c in COLUMNS if c not in ("wall_s", "worker")]
+COMPARED = [c for c in COLUMNS if c not in ("wall_s", "cpu_s", "worker")]
 
 
 def _same_rows(a, b):
