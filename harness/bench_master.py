@@ -101,7 +101,8 @@ def replication_rows(recording, label, quick):
                          float(kp[1]), "N m/rad (knee)", "", None,
                          "kp = " + ", ".join(f"{v:.3g}" for v in kp) + " N m/rad; kd = " +
                          ", ".join(f"{v:.3g}" for v in kd) + " N m s/rad"))
-    omega = 2.0 * (omega_min or 200.0)
+    from .replicate_cli import FALLBACK_OMEGA, GAIN_MARGIN
+    omega = GAIN_MARGIN * omega_min if omega_min is not None else FALLBACK_OMEGA
     c, res, _ = replication.closed_loop(case, omega, coupling)
     hip, ang = _max_errors(c)
     rows.append(_row(f"{label}: closed-loop jump max hip error (omega {omega:.3g} rad/s)", hip, "mm", "<= 20",
@@ -125,30 +126,50 @@ def replication_rows(recording, label, quick):
 
 
 def step_rows(case, omega, quick):
+    """Coupling error of the closed-loop jump against the step, for the three coupling modes.
+
+    One monolithic reference (DOP853, rtol 1e-8: the same to 1e-4 mm as rtol 1e-10 on this jump)
+    on the finest grid, which contains every coarser grid's communication points."""
     rows = []
     ph = case.phases
+    a, b = ph.touchdown, ph.landing
     steps = (0.5e-3, 1e-3, 2e-3) if quick else (0.25e-3, 0.5e-3, 1e-3, 2e-3, 5e-3)
+    x0 = case.start(a)
+    kp, kd = replication.gains(case.p, omega, x0[:9])
+    fb = master.Feedback(kp=kp, kd=kd, reference=case.reference, reference_acc=case.reference_acc)
+    h_min = min(steps)
+    grid = np.unique(np.concatenate([a + np.arange(int(math.ceil((b - a) / h_min - 1e-6))) * h_min, [b]]))
+    _log("step study: monolithic reference")
+    mono = monolithic.simulate(case.p, _coef(), x0, a, b, torque=case.torque, feedback=fb, times=grid,
+                               rtol=1e-8, atol=1e-8)
+    q_m = mono.state()[0]
     for label, kw in (("midpoint", {}), ("zoh", {"scheme": "zoh"}), ("iterative", {"iterative": True})):
         errs = []
         for h in steps:
             _log(f"step study: {label} h = {h * 1e3:g} ms")
-            try:
-                hip, ang, res, _ = coupling_error(case, master.Coupling(step=h, **kw), omega, (ph.touchdown, ph.landing))
-                if res.partial:
-                    hip = ang = math.nan
-            except Exception as exc:  # noqa: BLE001 - a diverging coarse run is a result too
-                _log(f"  failed: {exc}")
+            res = master.run(case.system.with_start(x0), a, b, case.torque, feedback=fb,
+                             coupling=master.Coupling(step=h, **kw))
+            t = res.data["time"]
+            i = np.searchsorted(grid, t - 1e-12)
+            if res.partial or not np.allclose(grid[np.clip(i, 0, grid.size - 1)], t, atol=1e-9):
                 hip = ang = math.nan
+            else:
+                hip, ang = replication.coupling_error(res.state()[0], q_m[i])
             errs.append((h, hip, ang))
-            rows.append(_row(f"coupling error vs step, closed-loop jump, {label}, h = {h * 1e3:g} ms", hip * 1e3, "mm",
-                             "", None, f"angles {ang * DEG:.3g} deg"))
+            note = f"angles {ang * DEG:.3g} deg; {res.stats['wall_time']:.2f} s wall"
+            if kw.get("iterative"):
+                note += f", {res.stats['iterations'] / max(1, res.stats['steps']):.2f} iterations per step"
+            if res.partial:
+                note += f"; failed: {res.failure}"
+            rows.append(_row(f"coupling error vs step, closed-loop jump, {label}, h = {h * 1e3:g} ms", hip * 1e3,
+                             "mm", "", None, note))
         e = np.array(errs)
         ok = np.isfinite(e[:, 1]) & (e[:, 1] > 0)
         if np.count_nonzero(ok) >= 2:
             order = np.polyfit(np.log(e[ok, 0]), np.log(e[ok, 1]), 1)[0]
             order_a = np.polyfit(np.log(e[ok, 0]), np.log(e[ok, 2]), 1)[0]
             rows.append(_row(f"coupling error observed order, {label}", float(order), "", "", None,
-                             f"hip error slope in log-log; angles {order_a:.2f}"))
+                             f"log-log slope of the hip error over the steps; angles {order_a:.2f}"))
     return rows
 
 
@@ -170,19 +191,19 @@ def speed_rows(case, omega):
                      f"{res.stats['steps']} steps, two pythonfmu FMUs, closed loop; best of 2"))
     rows.append(_row("co-simulation speed vs real time", span / wall, "x", ">= 10", span / wall >= 10.0, ""))
     coef = _coef()
-    t0 = time.perf_counter()
     mono = monolithic.simulate(case.p, coef, x0, a, b, torque=case.torque, feedback=fb, times=res.data["time"])
-    wall_m = time.perf_counter() - t0
+    wall_m = mono.stats["integration_time"]
     rows.append(_row("monolithic solve_ivp of the same jump (DOP853, rtol 1e-10): wall time", wall_m, "s", "", None,
-                     f"{mono.stats['nfev']} right-hand sides"))
+                     f"{mono.stats['nfev']} right-hand sides; solve_ivp alone, without sampling the output"))
     rows.append(_row("co-simulation wall time / monolithic wall time", wall / wall_m, "", "<= 1", wall / wall_m <= 1.0, ""))
-    t0 = time.perf_counter()
     mono6 = monolithic.simulate(case.p, coef, x0, a, b, torque=case.torque, feedback=fb, times=res.data["time"],
                                 rtol=1e-6, atol=1e-6, method="RK45")
-    wall_6 = time.perf_counter() - t0
+    wall_6 = mono6.stats["integration_time"]
     hip, ang = replication.coupling_error(mono6.state()[0], mono.state()[0])
     rows.append(_row("monolithic solve_ivp RK45 rtol 1e-6: wall time", wall_6, "s", "", None,
                      f"its error vs rtol 1e-10: {hip * 1e3:.3g} mm, {ang * DEG:.3g} deg"))
+    rows.append(_row("co-simulation wall time / monolithic RK45 rtol 1e-6 wall time", wall / wall_6, "", "", None,
+                     "a looser monolithic run, for comparison"))
     # where the co-simulation's time goes: the same athlete physics stepped without FMUs
     from somersault_physics import integrate
     x = x0.copy()

@@ -29,7 +29,6 @@ with `partial=True` and the failure message. Results are numpy structured arrays
 import ctypes
 import math
 import shutil
-import tempfile
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -123,9 +122,44 @@ class Feedback:
     def torque(self, t, q, qd):
         """Feedback torques (6,) [N m] at time t [s] for the state q, q' (9,)."""
         q_ref, qd_ref = self.reference(t)
-        rel_err = (np.asarray(q_ref) - q) @ BT
-        rate_err = (np.asarray(qd_ref) - qd) @ BT
-        return self.kp * rel_err + self.kd * rate_err
+        return self.torque_from(q_ref, qd_ref, q, qd)
+
+    def torque_from(self, q_ref, qd_ref, q, qd):
+        """Feedback torques (6,) [N m] for a given reference q, q' and state q, q' (9,)."""
+        return self.kp * ((np.asarray(q_ref) - q) @ BT) + self.kd * ((np.asarray(qd_ref) - qd) @ BT)
+
+    def table(self, times):
+        """[q_ref, q_ref', q_ref''] (m, 27) at times (m,) [s] in one vectorised call, or None if the
+        reference functions do not take arrays."""
+        try:
+            q_ref, qd_ref = self.reference(times)
+            acc = self.reference_acc(times) if self.reference_acc is not None else np.zeros((len(times), 9))
+            out = np.concatenate([np.asarray(q_ref), np.asarray(qd_ref), np.asarray(acc)], axis=-1)
+        except Exception:  # noqa: BLE001 - scalar-only callables are evaluated step by step
+            return None
+        return out if out.shape == (len(times), 27) else None
+
+
+class _Prefetched:
+    """A function of time evaluated once, vectorised, at every possible step midpoint and step
+    start t0 + m h_fine / 2; other times (the shortened last step) are evaluated directly."""
+
+    def __init__(self, fn, t0, half, m_max):
+        self.fn, self.t0, self.half = fn, t0, half
+        times = t0 + np.arange(m_max + 1) * half
+        try:
+            values = np.asarray(fn(times), dtype=float)
+            self.values = values if values.ndim == 2 and values.shape[0] == times.size else None
+        except Exception:  # noqa: BLE001 - a scalar-only callable: evaluated step by step
+            self.values = None
+
+    def __call__(self, t):
+        if self.values is not None:
+            m = (t - self.t0) / self.half
+            i = int(round(m))
+            if abs(m - i) < 1e-6 and 0 <= i < len(self.values):
+                return self.values[i]
+        return np.asarray(self.fn(t), dtype=float)
 
 
 @dataclass
@@ -358,6 +392,21 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     rate_idx = [idx[RATE_OF[n]] if RATE_OF.get(n) in idx else None for n in a_out]
     sig_idx = [idx[n] for n in a_out]
     iy = a_out.index("ankle_y")
+    # torques and the feedback reference at every possible evaluation time, in one call each
+    m_max = int(math.floor((t1 - t0) / (0.5 * h_fine) + 1e-9))
+    torque_at = _Prefetched(torque, t0, 0.5 * h_fine, m_max)
+    ref_at = None
+    if feedback is not None:
+        def ref_fn(ts):
+            tab = feedback.table(np.atleast_1d(ts))
+            if tab is None:
+                if np.ndim(ts):
+                    raise TypeError("scalar-only reference")
+                q_r, qd_r = feedback.reference(ts)
+                acc = feedback.reference_acc(ts) if feedback.reference_acc is not None else np.zeros(9)
+                return np.concatenate([q_r, qd_r, acc])
+            return tab if np.ndim(ts) else tab[0]
+        ref_at = _Prefetched(ref_fn, t0, 0.5 * h_fine, m_max)
     rows = []
     wall0 = _time.perf_counter()
     stats = {"steps": 0, "iterations": 0, "max_iterations": 0, "unconverged_steps": 0}
@@ -390,21 +439,23 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
                 # feedback at the midpoint: q' predicted with the reference's q'' (not with the last
                 # slope of q', which feeds the feedback's own torque change back and destabilises
                 # stiff gains); q from q' and that q''
-                acc = feedback.reference_acc(t_fb) if feedback is not None and feedback.reference_acc else 0.0
+                ref = ref_at(t_fb) if ref_at is not None else None
+                acc = ref[18:] if ref is not None else 0.0
                 q_fb = y[:9] + 0.5 * h * y[9:18] + 0.125 * h * h * acc
                 qd_fb = y[9:18] + 0.5 * h * acc
                 reaction = _held_reaction(bed, b_in, b_out, lambda s_: y_sig + s_ * d_sig, h, iy, surface_y)
             else:
                 t_fb, q_fb, qd_fb = t, y[:9], y[9:18]
+                ref = ref_at(t_fb) if ref_at is not None else None
                 bed.set(b_in, y_sig)
                 reaction = bed.get(b_out)
-            tau_ff = np.asarray(torque(t + 0.5 * h if midpoint else t), dtype=float)
-            tau_fb = feedback.torque(t_fb, q_fb, qd_fb) if feedback is not None else np.zeros(6)
+            tau_ff = torque_at(t + 0.5 * h if midpoint else t)
+            tau_fb = feedback.torque_from(ref[:9], ref[9:18], q_fb, qd_fb) if ref is not None else np.zeros(6)
             flags = bed.get_flags(["in_contact", "deflection"])
             clear = (feedback is None and y_sig[iy] > surface_y + 0.01
                      and y_sig[iy] + min(y[idx["ankle_vy"]], 0.0) * h > surface_y + 0.01)
             if coupling.iterative and not clear:  # in flight without feedback nothing is coupled
-                reaction, tau_fb, iters = _iterate(athlete, bed, t, h, y, reaction, tau_ff, tau_fb, feedback,
+                reaction, tau_fb, iters = _iterate(athlete, bed, t, h, y, reaction, tau_ff, tau_fb, ref_at, feedback,
                                                    a_read, sig_idx, b_in, b_out, a_in_bed, iy, surface_y, coupling)
                 stats["iterations"] += iters
                 stats["max_iterations"] = max(stats["max_iterations"], iters)
@@ -455,7 +506,7 @@ def _held_reaction(bed, b_in, b_out, signals_at, h, iy, surface_y):
     return frac * bed.get(b_out)
 
 
-def _iterate(athlete, bed, t, h, y0, reaction, tau_ff, tau_fb, feedback, a_read, sig_idx, b_in, b_out,
+def _iterate(athlete, bed, t, h, y0, reaction, tau_ff, tau_fb, ref_at, feedback, a_read, sig_idx, b_in, b_out,
              a_in_bed, iy, surface_y, coupling):
     """Repeat the athlete's step with rollback until the held reaction and feedback (from the
     outputs interpolated between t and the tentative t + h) change by less than coupling.tol
@@ -472,7 +523,8 @@ def _iterate(athlete, bed, t, h, y0, reaction, tau_ff, tau_fb, feedback, a_read,
             new_fb = tau_fb
             if feedback is not None:
                 ym = 0.5 * (y0 + y1)
-                new_fb = feedback.torque(t + 0.5 * h, ym[:9], ym[9:18])
+                ref = ref_at(t + 0.5 * h)
+                new_fb = feedback.torque_from(ref[:9], ref[9:18], ym[:9], ym[9:18])
             change = max(np.max(np.abs(new - reaction)), np.max(np.abs(new_fb - tau_fb)))
             if change <= coupling.tol:
                 return reaction, tau_fb, it

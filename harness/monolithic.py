@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 from somersault_physics import model
 from somersault_physics.bed import bed_reaction, deflection
 
-from .master import ATHLETE_EXTRA, BED_OUT, FB, FIELDS, RESULT_DTYPE, TAU, Result, STATE, zero_torque
+from .master import ATHLETE_EXTRA, BED_OUT, FB, FIELDS, RESULT_DTYPE, STATE, TAU, Result, zero_torque
 
 
 def _reaction(p, coef, x, touchdown_x):
@@ -34,7 +34,8 @@ def simulate(p, coef, x0, t0, t1, torque=zero_torque, feedback=None, times=None,
 
     p : model.Params; coef : BedCoefficients; x0 (18,) [m, rad, m/s, rad/s];
     torque(t) -> (6,) [N m]; feedback : master.Feedback or None; times (m,) [s] (default: 1 ms grid).
-    stats: wall_time [s], nfev, events (list of (time, "touchdown" | "lift-off")).
+    stats: wall_time [s] (with the sampling), integration_time [s] (solve_ivp alone), nfev,
+    events (list of (time, "touchdown" | "lift-off")).
     """
     wall0 = _time.perf_counter()
     x = np.asarray(x0, dtype=float).copy()
@@ -84,6 +85,7 @@ def simulate(p, coef, x0, t0, t1, torque=zero_torque, feedback=None, times=None,
             if t_end <= t:
                 raise RuntimeError(f"monolithic: contact event chatters at t = {t_end:.6g} s")
         t = t_end
+    integration_time = _time.perf_counter() - wall0
     rows = np.zeros(len(times), dtype=RESULT_DTYPE)
     rows["time"] = times
     for (ta, tb, sol, td, contact) in segments:
@@ -95,7 +97,8 @@ def simulate(p, coef, x0, t0, t1, torque=zero_torque, feedback=None, times=None,
             tau, fb = tau_total(times[i], xi)
             R = _reaction(p, coef, xi, td)[0] if contact else np.zeros(3)
             _fill(rows, i, p, coef, xi, tau, fb, R, contact)
-    stats = {"wall_time": _time.perf_counter() - wall0, "nfev": nfev, "events": events}
+    stats = {"wall_time": _time.perf_counter() - wall0, "integration_time": integration_time,
+             "nfev": nfev, "events": events}
     return Result(data=rows, partial=False, failure=None, stats=stats)
 
 

@@ -8,7 +8,7 @@ Steps: Reinsch splines of the recording (harness.smoothing), inverse dynamics on
 --grid-hz (harness.inverse), cubic-spline torque mapping, co-simulation of Athlete.fmu and Bed.fmu
 (harness.master): open loop, each phase from the smoothed state at its start, and closed loop over
 the whole jump with joint stiffness and damping (natural frequency OMEGA [rad/s]; "auto" first
-finds the smallest one that holds the support phase and uses twice it). Writes into DIR (built in
+finds the smallest one that holds the support phase and uses 3.5 times it). Writes into DIR (built in
 a temporary folder beside it, then renamed): replication.json, simulated_open_loop.csv,
 simulated_closed_loop.csv (the recording's columns at its sample times inside the jump) and the
 pictures. Exit 1 if a gating check fails: the open-loop flight (5 mm, 1 deg) or the closed-loop
@@ -35,7 +35,11 @@ from .cli import InputError
 from .paths import ATHLETE_FMU, BED_FILE, BED_FMU
 
 FEEDBACK_RMS_LIMIT = 0.10  # feedback torques' RMS / inverse-dynamics torques' RMS (the issue)
-GAIN_MARGIN = 2.0          # closed loop "auto": twice the smallest natural frequency that holds support
+# closed loop "auto": the smallest natural frequency that holds the support phase times this margin
+# (at the bare minimum the loop is barely stable and amplifies every small error; at 3.5x the
+# bench's coupling error of the whole jump is within 1 mm and 0.05 deg)
+GAIN_MARGIN = 3.5
+FALLBACK_OMEGA = 100.0     # [rad/s] used when no natural frequency up to the search's limit holds
 
 
 def configure(parser):
@@ -51,7 +55,7 @@ def configure(parser):
     parser.add_argument("--grid-hz", type=float, default=1000.0,
                         help="inverse-dynamics grid before the torque spline [Hz] (default 1000)")
     parser.add_argument("--closed-loop", default="auto",
-                        help="auto (smallest holding natural frequency x 2), off, or OMEGA [rad/s]")
+                        help="auto (smallest holding natural frequency x 3.5), off, or OMEGA [rad/s]")
     parser.add_argument("--noise", default="auto",
                         help="smoothing: auto (GCV) or 'SIGMA_POS,SIGMA_ANGLE' [m, rad]")
     parser.add_argument("--no-figures", action="store_true", help="skip the pictures and the GIF")
@@ -228,7 +232,7 @@ def replicate(recording, body, bed, coupling, grid_hz, closed, noise, out_dir, f
                 kp, kd = replication.gains(case.p, omega_min, case.start(ph.touchdown)[:9])
                 report["gain_search"]["kp_min"] = dict(zip(master.JOINTS, kp.round(3).tolist()))
                 report["gain_search"]["kd_min"] = dict(zip(master.JOINTS, kd.round(4).tolist()))
-            omega = GAIN_MARGIN * (omega_min if omega_min is not None else 200.0)
+            omega = GAIN_MARGIN * omega_min if omega_min is not None else FALLBACK_OMEGA
         else:
             omega = float(closed)
         progress(f"closed loop over the whole jump, natural frequency {omega:.3g} rad/s")

@@ -176,12 +176,14 @@ class Case:
         return np.concatenate([q, qd])
 
     def reference(self, t):
-        """Smoothed q (9,), q' (9,) at time t [s] (the feedback's reference motion)."""
-        return self.inv.state(t)
+        """Smoothed q, q' at time t [s]: (9,), (9,) for a scalar, (m, 9) each for times (m,)
+        (the feedback's reference motion)."""
+        t = np.asarray(t, dtype=float)
+        return self.inv.fit(t, 0), self.inv.fit(t, 1)
 
     def reference_acc(self, t):
-        """Smoothed q'' (9,) at time t [s]."""
-        return self.inv.fit(float(t), 2)
+        """Smoothed q'' at time t [s]: (9,) or (m, 9)."""
+        return self.inv.fit(np.asarray(t, dtype=float), 2)
 
     def q_ref(self, t):
         """Smoothed q (n, 9) at times t (n,) [s]."""
