@@ -21,7 +21,10 @@ import ctypes
 import importlib.util
 import json
 import math
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -41,6 +44,12 @@ COORDS = ("x_hip", "y_hip", "phi_trunk", "phi_thigh", "phi_shank", "phi_foot", "
 RATES = ("vx_hip", "vy_hip", "w_trunk", "w_thigh", "w_shank", "w_foot", "w_upper_arm", "w_forearm", "w_head")
 RECORD = COUPLED + COORDS + RATES  # one row per step: the bed's inputs first, then the state
 JOINT_SEGMENTS = ((0, 1), (1, 2), (2, 3), (0, 4), (4, 5), (0, 6))  # (proximal, distal), as model.BT
+MASTER_KEYS = (("C", "cloop"), ("Python ctypes", "capi"), ("fmpy", "fmpy"))  # (master, file key)
+MASTER_NOTES = {
+    "C": "the stepping loop in C (fmu/native/master/cosim_loop.c) over the FMI C API, as an FMI tool",
+    "Python ctypes": "a Python loop of six ctypes calls per step (~0.6 us each on this machine)",
+    "fmpy": "the loop through fmpy.fmi2.FMU2Slave getReal/setReal/doStep",
+}
 
 
 def native_fmus():
@@ -81,9 +90,10 @@ class Slave:
         def address(name):
             return ctypes.cast(getattr(self.fmu.dll, name), ctypes.c_void_p).value
 
-        self.get_real = buffers(address("fmi2GetReal"))
-        self.set_real = buffers(address("fmi2SetReal"))
-        self.do_step = step(address("fmi2DoStep"))
+        self.addresses = {f: address(f) for f in ("fmi2GetReal", "fmi2SetReal", "fmi2DoStep")}
+        self.get_real = buffers(self.addresses["fmi2GetReal"])
+        self.set_real = buffers(self.addresses["fmi2SetReal"])
+        self.do_step = step(self.addresses["fmi2DoStep"])
         self.component = self.fmu.component
 
     def refs(self, names):
@@ -131,6 +141,56 @@ def run_c_api(athlete, bed, torques, h=H):
         done = i + 1
     del vr_rec, vr_bin, vr_bout, vr_ain
     return rec, inputs, done
+
+
+class _CSlave(ctypes.Structure):
+    """The Slave struct of fmu/native/master/cosim_loop.c."""
+    _fields_ = [("get_real", ctypes.c_void_p), ("set_real", ctypes.c_void_p), ("do_step", ctypes.c_void_p),
+                ("component", ctypes.c_void_p)]
+
+
+_C_LOOP = []
+
+
+def c_loop():
+    """cosim_loop() of fmu/native/master/cosim_loop.c, compiled once per process (None without gcc)."""
+    if not _C_LOOP:
+        import shutil
+        if shutil.which("gcc") is None:
+            _C_LOOP.append(None)
+            return None
+        tmp = Path(tempfile.mkdtemp(prefix="bench_native_loop_"))
+        so = tmp / "cosim_loop.so"
+        native = ROOT / "fmu" / "native"
+        subprocess.run(["gcc", "-std=c99", "-O2", "-shared", "-fPIC", f"-I{native / 'include'}",
+                        str(native / "master" / "cosim_loop.c"), "-o", str(so)], check=True,
+                       capture_output=True, text=True)
+        lib = ctypes.CDLL(str(so))
+        f = lib.cosim_loop
+        f.argtypes = [ctypes.POINTER(_CSlave), ctypes.POINTER(_CSlave)] + [ctypes.c_void_p, ctypes.c_size_t] + \
+            [ctypes.c_void_p] * 3 + [ctypes.c_double, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+        f.restype = ctypes.c_long
+        _C_LOOP.append(f)
+    return _C_LOOP[0]
+
+
+def run_c_loop(athlete, bed, torques, h=H):
+    """The same coupled run with the stepping loop in C (cosim_loop.c); (states, inputs, steps done)."""
+    loop = c_loop()
+    n = len(torques)
+    rec = np.zeros((n, len(RECORD)))
+    inputs = np.zeros((n, 9))
+    inputs[:, :6] = torques
+    vr_rec, a_rec = athlete.refs(RECORD)
+    vr_bin, a_bin = bed.refs(COUPLED)
+    vr_bout, a_bout = bed.refs(REACTION)
+    vr_ain, a_ain = athlete.refs(TAUS + REACTION)
+    slaves = [_CSlave(s.addresses["fmi2GetReal"], s.addresses["fmi2SetReal"], s.addresses["fmi2DoStep"],
+                      s.component) for s in (athlete, bed)]
+    done = loop(ctypes.byref(slaves[0]), ctypes.byref(slaves[1]), a_rec, len(RECORD), a_bin, a_bout, a_ain,
+                h, n, rec.ctypes.data, inputs.ctypes.data)
+    del vr_rec, vr_bin, vr_bout, vr_ain
+    return rec, inputs, int(done)
 
 
 def run_fmpy(athlete, bed, torques, h=H):
@@ -231,11 +291,14 @@ def timed(fn, repeats):
     return best, out
 
 
-def measure(kind, paths, parameters, bed_parameters, torques, repeats):
+def measure(paths, parameters, bed_parameters, torques, repeats):
     """{master: (best wall time, states, steps)} for one pair of FMUs and both masters."""
     out = {}
-    for master, loop in (("C API", lambda a, b: run_c_api(a, b, torques)),
-                         ("fmpy", lambda a, b: run_fmpy(a, b, torques))):
+    masters = [("Python ctypes", lambda a, b: run_c_api(a, b, torques)),
+               ("fmpy", lambda a, b: run_fmpy(a, b, torques))]
+    if c_loop() is not None:
+        masters.insert(0, ("C", lambda a, b: run_c_loop(a, b, torques)))
+    for master, loop in masters:
         def once():
             a, b = Slave(paths[0], parameters), Slave(paths[1], bed_parameters)
             try:
@@ -253,39 +316,76 @@ def measure(kind, paths, parameters, bed_parameters, torques, repeats):
     return out
 
 
+def measure_in_child(parameters, bed_parameters, torques, repeats):
+    """`measure` of the pythonfmu FMUs in a child process; the same result dictionary.
+
+    pythonfmu 0.7.0 FMUs loaded and freed a few times in one process can leave the heap corrupted
+    for the process's exit ("corrupted double-linked list" from a library destructor), which would
+    abort the whole `somersault bench`; the child writes its results and leaves with os._exit.
+    """
+    with tempfile.TemporaryDirectory(prefix="bench_native_") as tmp:
+        inp, out = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
+        np.savez(inp, torques=torques, parameters=json.dumps(parameters), bed=json.dumps(bed_parameters),
+                 repeats=repeats)
+        r = subprocess.run([sys.executable, "-m", "harness.bench_native", "--child", str(inp), str(out)],
+                           cwd=ROOT, capture_output=True, text=True, timeout=600)
+        if not out.exists():
+            raise RuntimeError(f"bench_native: the pythonfmu child failed (exit {r.returncode}):\n{r.stderr}")
+        data = np.load(out)
+        return {m: (float(data[f"{k}_wall"]), data[f"{k}_states"], int(data[f"{k}_steps"]))
+                for m, k in MASTER_KEYS if f"{k}_wall" in data}
+
+
+def _child(inp, out):
+    """Measure the pythonfmu FMUs with the inputs in `inp` (npz) and write the results to `out`."""
+    data = np.load(inp)
+    res = measure((ATHLETE_FMU, BED_FMU), json.loads(str(data["parameters"])), json.loads(str(data["bed"])),
+                  data["torques"], int(data["repeats"]))
+    tmp = Path(str(out) + ".tmp.npz")
+    np.savez(tmp, **{f"{k}_{f}": v for m, k in MASTER_KEYS if m in res
+                     for f, v in zip(("wall", "states", "steps"), res[m])})
+    tmp.replace(out)
+    sys.stdout.flush()
+    os._exit(0)  # no interpreter or library teardown (see measure_in_child)
+
+
 def run(quick=False):
     """Rows (area, quantity, value, unit, target, met, note) of the native FMU benchmark."""
     n = int(round(DURATION / H))
     native = native_fmus()
     parameters, bed_parameters, torques, scenario_note = scenario(*native, n)
     rows = []
-    reps_native, reps_py = (2, 1) if quick else (7, 2)
-    results = {"native": measure("native", native, parameters, bed_parameters, torques, reps_native)}
+    reps_native, reps_py = (2, 1) if quick else (7, 2)  # a pythonfmu run takes ~0.4 s
+    results = {"native": measure(native, parameters, bed_parameters, torques, reps_native)}
     have_py = ATHLETE_FMU.exists() and BED_FMU.exists()
     if have_py:
-        results["pythonfmu"] = measure("pythonfmu", (ATHLETE_FMU, BED_FMU), parameters, bed_parameters,
-                                       torques, reps_py)
+        results["pythonfmu"] = measure_in_child(parameters, bed_parameters, torques, reps_py)
     for kind, by_master in results.items():
         for master, (wall, states, steps) in by_master.items():
             sim = steps * H
             rtf = sim / wall
-            target = f">= {TARGET_RTF:g}" if kind == "native" and master == "C API" else ""
+            target = f">= {TARGET_RTF:g}" if kind == "native" and master == "C" else ""
             met = bool(rtf >= TARGET_RTF) if target else None
             partial = "" if steps == n else f"; stopped at t = {sim:.3f} s (discarded step)"
             rows.append(dict(area="native", quantity=f"real-time factor, {kind} FMUs, {master} master",
                              value=round(rtf, 1), unit="x real time", target=target, met=met,
                              note=f"{sim:.3f} s at {H * 1e3:g} ms in {wall * 1e3:.1f} ms (best of "
-                                  f"{reps_native if kind == 'native' else reps_py}){partial}"))
+                                  f"{reps_native if kind == 'native' else reps_py}"
+                                  f"{'' if kind == 'native' else ', in a child process'}){partial}; "
+                                  + MASTER_NOTES[master]))
     if have_py:
-        for master in ("C API", "fmpy"):
+        for master in results["native"]:
+            if master not in results["pythonfmu"]:
+                continue
             ratio = results["pythonfmu"][master][0] / results["native"][master][0]
             rows.append(dict(area="native", quantity=f"speed-up native / pythonfmu, {master} master",
                              value=round(ratio, 1), unit="x", target="", met=None,
-                             note="wall time of the pythonfmu run / the native run, same loop"))
-        a, b = results["native"]["C API"][1], results["pythonfmu"]["C API"][1]
-        steps = min(results["native"]["C API"][2], results["pythonfmu"]["C API"][2])
+                             note="wall time of the pythonfmu run / the native run, same loop, same torques"))
+        first = next(iter(results["native"]))
+        a, b = results["native"][first][1], results["pythonfmu"][first][1]
+        steps = min(results["native"][first][2], results["pythonfmu"][first][2])
         diff = float(np.max(np.abs(a[:steps, 6:15] - b[:steps, 6:15]))) if steps else math.nan
-        rows.append(dict(area="native", quantity="max |native - pythonfmu| over the run, q", value=diff,
+        rows.append(dict(area="native", quantity="max abs(native - pythonfmu) over the run, q", value=diff,
                          unit="m, rad", target="<= 1e-9", met=bool(diff <= 1e-9),
                          note=f"{steps} steps; " + scenario_note))
     else:
@@ -319,7 +419,10 @@ def _do_step_us(path, parameters, n=20000):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    parser.add_argument("--child", nargs=2, metavar=("IN", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.child:
+        _child(*args.child)
     for row in run(args.quick):
         print(json.dumps(row))
     return 0

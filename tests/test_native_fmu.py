@@ -212,20 +212,39 @@ def test_binary_links_no_libpython(native, m, tmp_path):
 
 @pytest.mark.parametrize("m", MODELS)
 def test_sources_complete(native, m, tmp_path):
-    """sources/ compiles on its own (the buildDescription's files and the headers they include)."""
+    """fmpy compiles sources/ on its own (CMake) into a binary that computes what the shipped one does."""
     from fmpy import read_model_description
+    from fmpy.build import build_platform_binary
+    if not shutil.which("cmake"):
+        pytest.skip("cmake not installed: fmpy's build of sources/ needs it")
     with zipfile.ZipFile(native[m]) as zf:
-        zf.extractall(tmp_path)
-    md = read_model_description(str(tmp_path))
+        zf.extractall(tmp_path / "fmu")
+    md = read_model_description(str(tmp_path / "fmu"))
     files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
     assert files == list(generate.SOURCES[m])
-    listed = zipfile.ZipFile(native[m]).read("modelDescription.xml").decode()
+    listed = (tmp_path / "fmu" / "modelDescription.xml").read_text()
     assert all(f'<File name="{f}"/>' in listed for f in files)  # FMI 2.0 SourceFiles as well
-    so = tmp_path / "again.so"
-    r = subprocess.run(["gcc", "-shared", "-fPIC", "-O2", f"-I{tmp_path / 'sources'}",
-                        *(str(tmp_path / "sources" / f) for f in files), "-o", str(so), "-lm"],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    so = tmp_path / "fmu" / "binaries" / "linux64" / f"{m}.so"
+    so.unlink()
+    (tmp_path / "cmake").mkdir()
+    build_platform_binary(tmp_path / "fmu", build_dir=tmp_path / "cmake")
+    assert so.exists()
+    rebuilt = zipfile.ZipFile(tmp_path / f"{m}.fmu", "w")
+    for path in sorted((tmp_path / "fmu").rglob("*")):
+        if path.is_file():
+            rebuilt.write(path, path.relative_to(tmp_path / "fmu").as_posix())
+    rebuilt.close()
+    outputs = [e[0] for e in (interface.ATHLETE if m == "Athlete" else interface.BED) if e[1] == "output"]
+    results = []
+    for path in (native[m], tmp_path / f"{m}.fmu"):
+        s = Slave(path, parameters=starts(random_state(4)) if m == "Athlete" else {"surface_y": 0.1})
+        for n in range(20):
+            assert s.step(n * 1e-3, 1e-3) == OK
+        results.append(s.get(*outputs))
+        s.free()
+    # the same C compiled with other flags (CMake Release): no reordering of floating-point
+    # operations without -ffast-math, so equal but for a possible last-bit difference
+    np.testing.assert_allclose(results[1], results[0], rtol=1e-13, atol=1e-13)
 
 
 @pytest.mark.parametrize("m", MODELS)

@@ -178,28 +178,35 @@ static void athlete_initialize(const double *v, void *x)
     for (int i = 0; i < 2 * NQ; i++) p->y[i] = v[START_VR[i]];
 }
 
-/* Forward dynamics q'' = M^-1 (f - d + B^T tau + r) (paper Eq. 8); R = [Rx, Ry, MA]. */
+/* Forward dynamics q'' = M^-1 (f - d + B^T tau + r) (paper Eq. 8); R = [Rx, Ry, MA]. The right-hand
+ * side is summed in the order of somersault_physics.model (one state), so both agree to round-off:
+ *   h_x = sum mu_j s_j w_j^2 + Rx,  h_y = -sum mu_j c_j w_j^2 - m g + Ry,
+ *   h_phi = c o (K (s o w^2)) - s o (K (c o w^2)) - g mu o s + B^T tau + lev_A o (Rx c + Ry s) + MA e_foot */
 static void accelerations(const AthleteX *p, const double *q, const double *qd, const double *tau,
                           const double *R, double *qdd)
 {
-    double c[NS], s[NS], w2[NS], h[NQ], S[NS][NS], b[NS];
+    double c[NS], s[NS], sw[NS], cw[NS], h[NQ], S[NS][NS], b[NS];
     double sx = 0.0, sy = 0.0;
     for (int j = 0; j < NS; j++) {
+        const double w = qd[2 + j];
         c[j] = cos(q[2 + j]);
         s[j] = sin(q[2 + j]);
-        w2[j] = qd[2 + j] * qd[2 + j];
+        cw[j] = c[j] * (w * w);
+        sw[j] = s[j] * (w * w);
     }
-    /* h = f - d */
     for (int j = 0; j < NS; j++) {
-        sx += p->mu[j] * s[j] * w2[j];
-        sy += p->mu[j] * c[j] * w2[j];
+        sx += sw[j] * p->mu[j];
+        sy += cw[j] * p->mu[j];
     }
-    h[0] = 0.0 - (-sx);
-    h[1] = -p->m * p->g - sy;
+    h[0] = sx;
+    h[1] = -sy - p->m * p->g;
     for (int j = 0; j < NS; j++) {
-        double dj = 0.0;
-        for (int k = 0; k < NS; k++) dj += p->K[j][k] * (s[j] * c[k] - c[j] * s[k]) * w2[k];
-        h[2 + j] = -p->g * p->mu[j] * s[j] - dj;
+        double ks = 0.0, kc = 0.0;
+        for (int k = 0; k < NS; k++) {
+            ks += p->K[j][k] * sw[k];
+            kc += p->K[j][k] * cw[k];
+        }
+        h[2 + j] = c[j] * ks - s[j] * kc + (-p->g * p->mu[j]) * s[j];
     }
     /* + B^T tau: +1 on the distal angle's row, -1 on the proximal one's (DESIGN.md) */
     h[2] += -tau[0] - tau[3] - tau[5];
@@ -218,7 +225,7 @@ static void accelerations(const AthleteX *p, const double *q, const double *qd, 
     /* Schur complement on the angles: S b = h_phi - A h_xy / m, S = Kbar o cos(phi_j - phi_k) */
     for (int j = 0; j < NS; j++) {
         for (int k = 0; k <= j; k++) S[j][k] = p->Kbar[j][k] * (c[j] * c[k] + s[j] * s[k]);
-        b[j] = h[2 + j] - p->mu[j] * (c[j] * h[0] + s[j] * h[1]) / p->m;
+        b[j] = h[2 + j] - (h[0] / p->m) * (p->mu[j] * c[j]) - (h[1] / p->m) * (p->mu[j] * s[j]);
     }
     /* Cholesky S = G G^T (lower triangle in place), then forward and back substitution */
     for (int j = 0; j < NS; j++) {
@@ -243,14 +250,14 @@ static void accelerations(const AthleteX *p, const double *q, const double *qd, 
         b[i] = e / S[i][i];
     }
     {
-        double ax = h[0], ay = h[1];
+        double ax = 0.0, ay = 0.0;
         for (int j = 0; j < NS; j++) {
-            ax -= p->mu[j] * c[j] * b[j];
-            ay -= p->mu[j] * s[j] * b[j];
+            ax += (p->mu[j] * c[j]) * b[j];
+            ay += (p->mu[j] * s[j]) * b[j];
             qdd[2 + j] = b[j];
         }
-        qdd[0] = ax / p->m;
-        qdd[1] = ay / p->m;
+        qdd[0] = (h[0] - ax) / p->m;
+        qdd[1] = (h[1] - ay) / p->m;
     }
 }
 
