@@ -15,6 +15,7 @@ import signal
 import threading
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +25,7 @@ from somersault_physics.bed import BedCoefficients
 from somersault_physics.body import load_body
 
 from harness import perturbations as pt
+from harness import paths as setup_paths
 from harness.paths import DEFAULT_BODY
 from harness.study import RESULTS, Run, parse_study, run_study
 from harness.study_engine import Setup, Trajectory, spline_torque, takeoff_setup
@@ -486,7 +488,7 @@ def _recording():
     return rec
 
 
-def test_cli_on_the_reference_recording(tmp_path):
+def test_cli_on_the_reference_recording(tmp_path, cluster):
     from harness.cli import main
     rec = _recording()
     study = tmp_path / "s.json"
@@ -509,6 +511,19 @@ def test_cli_on_the_reference_recording(tmp_path):
     # the same command again runs nothing
     assert main(["study"] + args + ["--no-figures"]) == 0
     assert read_results(out / RESULTS).keys() == rows.keys()
+    # on the cluster by its address, with the default FMU engine (the FMU files go with the tasks)
+    if not (Path(setup_paths.ATHLETE_FMU).exists() and Path(setup_paths.BED_FMU).exists()):
+        return
+    out2 = tmp_path / "out2"
+    assert main(["study", str(study), "--recording", str(rec), "--out", str(out2), "--quiet", "--no-figures",
+                 "--scheduler", cluster.scheduler.address]) == 0
+    fmu = read_results(out2 / RESULTS)
+    assert fmu.keys() == rows.keys()
+    for rid in rows:
+        assert fmu[rid]["class"] == rows[rid]["class"]
+        # the master's 1 ms coupling error, amplified over the flight: measured <= 1.8 deg on the
+        # example study (0.9 deg for gain.hip=1.1), so 2 deg
+        assert fmu[rid]["rotation_rad"] == pytest.approx(rows[rid]["rotation_rad"], abs=math.radians(2.0))
 
 
 def test_cli_bad_study_file_exits_2_and_writes_nothing(tmp_path, capsys):
