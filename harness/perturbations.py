@@ -8,7 +8,8 @@ A perturbation is described by a spec, a JSON-able mapping (the study file's for
                "spacing": 0.05},                          knot spacing [s] (default 0.05)
      "off":   {"elbow": {"start": 0.6, "duration": 0.1}}} joint torque zero for start <= t < start + duration [s]
 
-"all" stands for every joint in gain, shift and noise.sigma (a named joint given beside it wins).
+Times are those of the torque function (a recording's file times [s]). "all" stands for every
+joint in gain, shift and noise.sigma (a named joint given beside it wins).
 The four are applied in this order: shift (the command is late), gain (it is too strong or weak),
 noise (it trembles), off (the joint does nothing during the window, noise included).
 

@@ -29,7 +29,7 @@ import itertools
 import json
 import math
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -396,7 +396,3 @@ def run_study(study, setup, out, workers=None, scheduler=None, progress=True, fr
             summary["classes"][c] = summary["classes"].get(c, 0) + 1
     return summary
 
-
-def with_engine(setup, engine, options):
-    """The same setup on another engine (for tests and the benchmark)."""
-    return replace(setup, engine=engine, options=dict(options))

@@ -121,7 +121,7 @@ def run_dask(setup, runs, address, on_result, on_error, key_prefix="somersault-r
         setup_future = client.scatter(setup, broadcast=True, hash=False)
         futures = {}
         for r in runs:
-            f = client.submit(execute, setup_future, r, key=f"{key_prefix}-{r.run_id}", pure=False, retries=2)
+            f = client.submit(execute, setup_future, r, key=f"{key_prefix}-{r.run_id}", pure=False)
             futures[f.key] = (f, r)
         for fut in dask_completed([f for f, _ in futures.values()]):
             run = futures[fut.key][1]

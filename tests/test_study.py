@@ -27,7 +27,7 @@ from somersault_physics.body import load_body
 from harness import perturbations as pt
 from harness import paths as setup_paths
 from harness.paths import DEFAULT_BODY
-from harness.study import RESULTS, Run, parse_study, run_study
+from harness.study import RESULTS, parse_study, run_study
 from harness.study_engine import Setup, Trajectory, spline_torque, takeoff_setup
 from harness.study_outcomes import classify, outcomes
 from harness.study_store import COLUMNS, ResultsFile, read_results
