@@ -54,10 +54,12 @@ MASTER_NOTES = {
 
 def native_fmus():
     """Paths of the native FMUs, built into build/native by fmu/native/build_native.py if not up to date."""
-    spec = importlib.util.spec_from_file_location("build_native", ROOT / "fmu" / "native" / "build_native.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    athlete, bed = module.build(BUILD / "native", quiet=True)
+    name = "somersault_native_build"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "fmu" / "native" / "build_native.py")
+        sys.modules[name] = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(sys.modules[name])
+    athlete, bed = sys.modules[name].build(BUILD / "native", quiet=True)
     return athlete, bed
 
 

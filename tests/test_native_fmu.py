@@ -7,6 +7,7 @@ build/Athlete.fmu and build/Bed.fmu and are skipped, saying so, when those are n
 """
 
 import ctypes
+import importlib.util
 import math
 import shutil
 import subprocess
@@ -22,9 +23,18 @@ from somersault_physics import bed, integrate, interface, model
 from somersault_physics.body import Body
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "fmu" / "native"))
-import build_native  # noqa: E402
-import generate  # noqa: E402
+
+def _load(name, path):
+    """Import fmu/native/<file>.py under a name of its own (fmu/native is not a package)."""
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, path)
+        sys.modules[name] = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(sys.modules[name])
+    return sys.modules[name]
+
+
+build_native = _load("somersault_native_build", ROOT / "fmu" / "native" / "build_native.py")
+generate = build_native.generate
 
 MODELS = ("Athlete", "Bed")
 PYTHONFMU = {m: ROOT / "build" / f"{m}.fmu" for m in MODELS}
@@ -669,3 +679,36 @@ def test_calls_out_of_order_are_errors(native, slaves):
         ath.fmu.getInteger([0])
     with pytest.raises(FMICallException):
         ath.fmu.enterInitializationMode()
+
+
+def test_reset_starts_over(native, slaves):
+    """fmi2Reset returns to the instantiated state: start values back, time from the setupExperiment."""
+    ath = slaves(native["Athlete"], parameters={"y_hip_start": 3.0})
+    for n in range(10):
+        assert ath.step(n * 1e-3, 1e-3) == OK
+    ath.fmu.reset()
+    ath.fmu.setupExperiment(startTime=0.5)
+    ath.fmu.enterInitializationMode()
+    ath.fmu.exitInitializationMode()
+    assert ath.get("y_hip")[0] == interface.DEFAULT_START["y_hip"]
+    assert ath.step(0.5, 1e-3) == OK
+
+
+def test_c_master_loop_equals_python_loop(native):
+    """The benchmark's C stepping loop and its Python ctypes loop run the same co-simulation."""
+    from harness import bench_native
+
+    x0 = drop_start()
+    torques = np.random.default_rng(3).normal(0.0, 20.0, (300, 6))
+    runs = []
+    for loop in (bench_native.run_c_api, bench_native.run_c_loop):
+        a = bench_native.Slave(native["Athlete"], starts(x0))
+        b = bench_native.Slave(native["Bed"])
+        try:
+            runs.append(loop(a, b, torques))
+        finally:
+            a.free()
+            b.free()
+    assert runs[0][2] == runs[1][2] == 300
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    assert runs[0][1][:, 7].max() > 1000.0  # the bed carried the athlete during the run

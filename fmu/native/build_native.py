@@ -10,6 +10,7 @@ modelDescription and the C variable table are generated from somersault_physics.
 
 import argparse
 import hashlib
+import importlib.util
 import shutil
 import subprocess
 import sys
@@ -18,8 +19,20 @@ import zipfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-import generate  # noqa: E402  (fmu/native/generate.py, beside this file)
+
+
+def _load(name, path):
+    """Import a module from a file under a name of its own (fmu/native is not a package)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+generate = _load("somersault_native_generate", HERE / "generate.py")
 
 ROOT = HERE.parent.parent
 PHYSICS = ROOT / "fmu" / "somersault_physics"
