@@ -712,3 +712,57 @@ def test_c_master_loop_equals_python_loop(native):
     assert runs[0][2] == runs[1][2] == 300
     assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
     assert runs[0][1][:, 7].max() > 1000.0  # the bed carried the athlete during the run
+
+
+def test_instances_are_independent(native, slaves):
+    """Two athletes and two beds in one process keep their own state."""
+    x1, x2 = random_state(8), random_state(9)
+    pair = [slaves(native["Athlete"], parameters=starts(x)) for x in (x1, x2)]
+    beds = [slaves(native["Bed"]) for _ in range(2)]
+    for n in range(50):
+        for s in pair + beds:
+            assert s.step(n * 1e-3, 1e-3) == OK
+    alone = slaves(native["Athlete"], parameters=starts(x2))
+    for n in range(50):
+        assert alone.step(n * 1e-3, 1e-3) == OK
+    assert np.array_equal(pair[1].get(*STATE), alone.get(*STATE))
+    assert not np.array_equal(pair[0].get(*STATE), pair[1].get(*STATE))
+    beds[0].set(ankle_y=-0.2)
+    assert beds[0].get("in_contact")[0] == 1.0 and beds[1].get("in_contact")[0] == 0.0
+
+
+def _rss_mb():
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS")) / 1024.0
+
+
+def test_instantiate_free_cycles_do_not_leak(native):
+    """3000 instantiate/initialize/step/free cycles of both FMUs: resident memory grows < 5 MB."""
+    from fmpy.fmi2 import FMU2Slave
+
+    made = {m: _unzip(native[m]) for m in MODELS}
+    fmus = {m: FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=m, instanceName=m)
+            for m, (md, d) in made.items()}
+
+    def cycle():
+        for f in fmus.values():
+            f.instantiate()
+            f.setupExperiment(startTime=0.0)
+            f.enterInitializationMode()
+            f.exitInitializationMode()
+            f.doStep(0.0, 1e-3)
+            state = f.getFMUstate()
+            f.freeFMUstate(state)
+            f.terminate()
+            f.fmi2FreeInstance(f.component)  # keep the library loaded: the leak of the FMU is measured
+
+    for _ in range(20):  # warm up allocator and caches
+        cycle()
+    before = _rss_mb()
+    for _ in range(3000):
+        cycle()
+    # an instance and an FMU state are ~4 kB each (values, model state, messages): leaking either
+    # of one FMU would grow ~12 MB over 3000 cycles; 5 MB leaves room for allocator noise
+    assert _rss_mb() - before < 5.0
+    for f in fmus.values():
+        f.freeLibrary()
