@@ -766,3 +766,19 @@ def test_instantiate_free_cycles_do_not_leak(native):
     assert _rss_mb() - before < 5.0
     for f in fmus.values():
         f.freeLibrary()
+
+
+def test_simulate_fmu_default_experiment(native):
+    """fmpy.simulate_fmu runs the default experiment: a rigid fall, y_hip = y0 + v0 t - g t^2 / 2."""
+    from fmpy import simulate_fmu
+
+    r = simulate_fmu(str(native["Athlete"]), output=["y_hip", "phi_trunk", "w_thigh"])
+    t = r["time"][-1]
+    y0, v0 = interface.DEFAULT_START["y_hip"], interface.DEFAULT_START["vy_hip"]
+    assert t == pytest.approx(1.0, abs=1e-12)
+    # zero rates and no torques: the posture stays rigid and the hip falls on a parabola, which
+    # RK4 integrates exactly; only round-off over 1000 steps remains (~1e-13 m)
+    assert r["y_hip"][-1] == pytest.approx(y0 + v0 * t - 0.5 * model.G_DEFAULT * t**2, abs=1e-11)
+    # sin(pi) = 1.2e-16 in floating point: the "upright" segments feel a ~1e-16 N m gravity torque
+    assert np.all(np.abs(r["phi_trunk"] - interface.DEFAULT_START["phi_trunk"]) < 1e-12)
+    assert np.all(np.abs(r["w_thigh"]) < 1e-12)
