@@ -108,7 +108,7 @@ def replication_rows(recording, label, quick):
     rows.append(_row(f"{label}: closed-loop jump max hip error (omega {omega:.3g} rad/s)", hip, "mm", "<= 20",
                      hip <= 20.0, ""))
     rows.append(_row(f"{label}: closed-loop jump max angle error", ang, "deg", "<= 5", ang <= 5.0,
-                     f"worst {c['worst']['coordinate']}"))
+                     f"worst relative to its tolerance: {c['worst']['coordinate']}"))
     rows.append(_row(f"{label}: closed-loop feedback RMS / inverse-dynamics RMS", 100 * c["feedback_rms_ratio"], "%",
                      "<= 10", c["feedback_rms_ratio"] <= 0.10, ""))
     _log(f"{label}: coupling error at the default step")
@@ -189,7 +189,22 @@ def speed_rows(case, omega):
     span = b - a
     rows.append(_row(f"co-simulation of the {span:.2f} s jump at 1 ms: wall time", wall, "s", "", None,
                      f"{res.stats['steps']} steps, two pythonfmu FMUs, closed loop; best of 2"))
-    rows.append(_row("co-simulation speed vs real time", span / wall, "x", ">= 10", span / wall >= 10.0, ""))
+    rows.append(_row("co-simulation speed vs real time", span / wall, "x", ">= 10", span / wall >= 10.0,
+                     "pythonfmu Athlete.fmu and Bed.fmu"))
+    from .paths import BUILD
+    native = (BUILD / "native" / "Athlete.fmu", BUILD / "native" / "Bed.fmu")
+    if all(f.is_file() for f in native):
+        s = master.System(native[0], native[1], case.system.athlete_parameters, case.system.bed_parameters)
+        walls_n = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            res_n = master.run(s.with_start(x0), a, b, case.torque, feedback=fb)
+            walls_n.append(time.perf_counter() - t0)
+        hip, ang = replication.coupling_error(res_n.state()[0], res.state()[0])
+        wall_n = min(walls_n)
+        rows.append(_row("co-simulation speed vs real time, native C FMUs (build/native)", span / wall_n, "x", ">= 10",
+                         span / wall_n >= 10.0, f"{wall_n:.3f} s wall, best of 3; same master; differs from the "
+                         f"pythonfmu run by {hip * 1e3:.2g} mm, {ang * DEG:.2g} deg"))
     coef = _coef()
     mono = monolithic.simulate(case.p, coef, x0, a, b, torque=case.torque, feedback=fb, times=res.data["time"])
     wall_m = mono.stats["integration_time"]

@@ -17,10 +17,14 @@ Where the held inputs are evaluated (Coupling.scheme):
     fraction. Closed-loop feedback uses q and q' predicted to the midpoint with the reference
     motion's q'' (Feedback.reference_acc; q' held if it is not given);
   - "zoh": the bed and the feedback at t_n, the plain first-order Gauss-Seidel coupling;
-  - iterative=True: the step is repeated with rollback (fmi2GetFMUstate/fmi2SetFMUstate) and the
-    bed read at the average of the outputs at t_n and at the tentative t_{n+1}, until the held
-    reaction changes by less than `tol` [N, N m] (an implicit midpoint coupling).
-A finer step in contact (Coupling.contact_step) divides h; the grid is then t0 + k h_contact.
+  - iterative=True: every step in or near contact or with feedback is repeated with rollback
+    (fmi2GetFMUstate/fmi2SetFMUstate), the bed and the feedback read at the outputs interpolated
+    between t_n and the tentative t_{n+1} (midpoint, or the midpoint of the part in contact),
+    until the held reaction and feedback change by less than `tol` [N, N m] (an implicit
+    midpoint coupling); steps in free flight without feedback have nothing to iterate.
+A finer step in contact (Coupling.contact_step) divides h; the grid is then t0 + k h_contact, and
+the last step is shortened to end at t1. Torques and the feedback reference are evaluated once,
+vectorised, at every possible step midpoint before the loop (when the callables take arrays).
 Every FMU is terminated and freed on every path. An FMI call that fails (fmpy's FMICallException,
 wrapped in FMUError with the FMU's logged messages) stops the run: the result so far is returned
 with `partial=True` and the failure message. Results are numpy structured arrays, `time` first.

@@ -51,7 +51,7 @@ def configure(parser):
     parser.add_argument("--step", type=float, default=1e-3, help="communication step [s] (default 0.001)")
     parser.add_argument("--contact-step", type=float, default=None, help="smaller step near and in contact [s]")
     parser.add_argument("--scheme", choices=master.SCHEMES, default="midpoint", help="coupling (harness/master.py)")
-    parser.add_argument("--iterative", action="store_true", help="repeat each contact step with rollback")
+    parser.add_argument("--iterative", action="store_true", help="repeat each coupled step with rollback until the coupled values agree")
     parser.add_argument("--grid-hz", type=float, default=1000.0,
                         help="inverse-dynamics grid before the torque spline [Hz] (default 1000)")
     parser.add_argument("--closed-loop", default="auto",

@@ -120,7 +120,7 @@ def animation(path, p, t, q_meas, q_sim, label="simulated", frames=40, fps=12):
     """A short GIF: measured (black) and simulated (grey) stick figures moving together."""
     t = np.asarray(t)
     idx = np.linspace(0, len(t) - 1, min(frames, len(t))).round().astype(int)
-    fig, ax = plt.subplots(figsize=(4, 4.5))
+    fig, ax = plt.subplots(figsize=(5, 5))
     allx = np.concatenate([q_meas[:, 0], q_sim[np.isfinite(q_sim[:, 0]), 0]])
     ally = np.concatenate([q_meas[:, 1], q_sim[np.isfinite(q_sim[:, 1]), 1]])
     ax.set_xlim(allx.min() - 1.2, allx.max() + 1.2)
@@ -138,7 +138,7 @@ def animation(path, p, t, q_meas, q_sim, label="simulated", frames=40, fps=12):
         if np.all(np.isfinite(q_sim[i])):
             for ln, seg in zip(sim_lines, stick(p, q_sim[i])):
                 ln.set_data(seg[:, 0], seg[:, 1])
-        title.set_text(f"t = {t[i]:.2f} s  (black measured, grey {label})")
+        title.set_text(f"t = {t[i]:.2f} s (black measured, grey {label})")
         return sim_lines + meas_lines + [title]
 
     anim = FuncAnimation(fig, update, frames=len(idx), blit=False)
