@@ -1,17 +1,20 @@
 """Benchmark of the native C FMUs: the 1.6 s somersault co-simulated at 1 ms, native vs pythonfmu.
 
 The same coupled run (bed inputs <- athlete outputs, read the bed, athlete inputs <- bed reaction +
-torques, doStep both, on the grid t = n h) with four combinations, measured in one process:
-  native   / pythonfmu     build/native/{Athlete,Bed}.fmu or build/{Athlete,Bed}.fmu,
-  C API    / fmpy          a lean master that calls the FMUs' fmi2GetReal/SetReal/DoStep through
-                           ctypes with preallocated buffers (six calls per step, no per-step Python
-                           objects), or the same loop through fmpy.fmi2.FMU2Slave get/set/doStep.
+torques, doStep both, on the grid t = n h) for each pair of FMUs and each master:
+  FMUs     native (build/native, built here if not up to date) and pythonfmu (build/*.fmu, measured
+           in a child process, see measure_in_child);
+  masters  C: the stepping loop in C (fmu/native/master/cosim_loop.c, compiled here with gcc) over
+           the FMUs' fmi2GetReal/SetReal/DoStep, as an FMI tool would run them; Python ctypes: the
+           same loop in Python, six ctypes calls per step into preallocated buffers; fmpy: the loop
+           through fmpy.fmi2.FMU2Slave getReal/setReal/doStep. Instances are made by fmpy for all.
 Torques: data/recordings/back_pike/truth_torques.csv linearly interpolated at each step's start,
 starting from the recording's first state, when that file exists; otherwise a 1.6 s drop onto the
 bed and flight, with the torque table of a PD law around a standing posture recorded from a first
 native run (so every run is fed the same feed-forward table). Real-time factor = simulated time /
 wall time, the best of several runs (the least disturbed on a shared machine). Target (issue 9):
-native >= 200x faster than real time; the ratio to the pythonfmu run is reported.
+native >= 200x faster than real time (the C master; the Python masters are bounded by the cost of
+a Python-to-C call, which the table shows); the ratio to the pythonfmu run is reported per master.
 
     .venv/bin/python -m harness.bench_native [--quick]
 """
@@ -362,11 +365,12 @@ def run(quick=False):
     have_py = ATHLETE_FMU.exists() and BED_FMU.exists()
     if have_py:
         results["pythonfmu"] = measure_in_child(parameters, bed_parameters, torques, reps_py)
+    target_master = "C" if "C" in results["native"] else "Python ctypes"  # no gcc: no C loop
     for kind, by_master in results.items():
         for master, (wall, states, steps) in by_master.items():
             sim = steps * H
             rtf = sim / wall
-            target = f">= {TARGET_RTF:g}" if kind == "native" and master == "C" else ""
+            target = f">= {TARGET_RTF:g}" if kind == "native" and master == target_master else ""
             met = bool(rtf >= TARGET_RTF) if target else None
             partial = "" if steps == n else f"; stopped at t = {sim:.3f} s (discarded step)"
             rows.append(dict(area="native", quantity=f"real-time factor, {kind} FMUs, {master} master",
