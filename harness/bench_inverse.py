@@ -4,7 +4,8 @@ Accuracy: for every reference case in data/recordings with truth_torques.csv, th
 joint torque over the analysed window (touchdown .. landing, leaving out 2 samples on each side of
 take-off) as a percentage of that joint's peak |tau| there. Targets: noise-free <= 0.5 %, noisy
 (1 mm, 0.3 deg) <= 6 %. Smoothing by GCV (the default); also with noise level 0 for the noise-free
-recording (interpolation) and with the known noise level for the noisy one (Reinsch's criterion). Also the largest Eq. 7 residuals of the noise-free case.
+recording (interpolation) and with the known noise level for the noisy one (Reinsch's criterion).
+Also the largest Eq. 7 residuals of the noise-free case (without 2 samples each side of take-off).
 Speed: the whole inverse dynamics of a 2 s, 120 Hz recording (spline fit with GCV, evaluation at the
 samples, Eq. 6, Eq. 7), target <= 50 ms: median and first call.
 """
@@ -124,7 +125,8 @@ def speed_rows(quick):
         rows.append(dict(area="inverse", quantity=f"inverse dynamics of a {t[-1]:.2f} s recording ({t.size} samples), "
                                                   f"{label}", value=round(med, 2), unit="ms",
                          target=f"<= {TARGET_TIME:g}", met=bool(med <= TARGET_TIME),
-                         note=f"median of {repeats}; first {times[0]:.1f} ms; spline fit (GCV), evaluation, Eq. 6, Eq. 7"))
+                         note=f"median of {repeats}; first {times[0]:.1f} ms; spline fit (GCV), evaluation, "
+                              "Eq. 6, Eq. 7"))
     return rows
 
 

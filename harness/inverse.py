@@ -18,6 +18,7 @@ API (the master calls these):
         (a time equal to a switch time belongs to the phase that starts there)
     InverseDynamics.window -> (touchdown, landing) [s], .phases -> phases.Phases, .fit -> smoothing.SmoothFit
     InverseDynamics.state(t) -> (q (9,), qd (9,)) smoothed state at time t [m, rad, m/s, rad/s]
+    InverseDynamics.takeoff_exclusion -> 2 sample intervals [s]: left out around take-off in the checks
     InverseResult: time (n,), q, qd, qdd (n, 9), tau (n, 6) [N m], residual (n, 3) [N, N, N m],
         bed (n, 3) [Rx N, Ry N, MA N m], contact (n,) bool
     eq6_torques(p, q, qd, qdd, reaction) -> (n, 6) [N m]

@@ -66,7 +66,8 @@ def parse_noise(text, meta, where):
         if len(values) == 2:
             values = values[:1] * 2 + values[1:] * 7
         if len(values) != 9:
-            raise InputError(f"--noise {text!r}: expected 2 values (m, rad) or 9 (one per coordinate), got {len(values)}")
+            raise InputError(f"--noise {text!r}: expected 2 values (m, rad) or 9 (one per coordinate), "
+                             f"got {len(values)}")
     if any(not math.isfinite(v) or v < 0 for v in values):
         raise InputError(f"--noise {text!r}: noise levels must be finite and >= 0")
     return np.array(values)
