@@ -85,6 +85,10 @@ def replication_rows(recording, label, quick):
                          sup["within_s"] * 1e3, "ms", "(may fail)", None,
                          f"of {1e3 * (sup['t_end'] - sup['t_start']):.0f} ms; max hip {hip_s:.3g} mm, "
                          f"angle {ang_s:.3g} deg; {sup.get('where', '')}"))
+        if grid == 1000.0 and sup.get("error_e_folding_ms"):
+            rows.append(_row(f"{label}: open-loop support, e-folding time of the largest angle error",
+                             sup["error_e_folding_ms"], "ms", "", None,
+                             "log-linear fit where the error lies between 0.01 and 5 deg: the buckling mode"))
     offset = OFFSET_SAMPLES / rate
     ol1 = replication.open_loop(case, coupling, offset=offset)
     hip, ang = _max_errors(ol1["flight"])

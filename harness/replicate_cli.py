@@ -217,10 +217,12 @@ def replicate(recording, body, bed, coupling, grid_hz, closed, noise, out_dir, f
     checks.append({"check": "open-loop support: hip <= 10 mm, angles <= 1 deg", "gating": False,
                    "passed": sup["verdict"] == replication.REPLICATED,
                    "within_s": sup["within_s"],
+                   "error_e_folding_ms": sup.get("error_e_folding_ms"),
                    "why_not_gating": ("the support phase is unstable without feedback: the legs carry "
                                       "several body weights on a nearly straight knee, a buckling mode "
                                       "that grows from any small error (integration, spline, coupling) "
-                                      "by e every few tens of milliseconds")})
+                                      "by e every few tens of milliseconds (error_e_folding_ms, fitted "
+                                      "to the largest angle error between 0.01 and 5 deg)")})
     cl_res = None
     if closed != "off":
         if closed == "auto":
@@ -246,8 +248,10 @@ def replicate(recording, body, bed, coupling, grid_hz, closed, noise, out_dir, f
     report["checks"] = checks
     ok = all(ch["passed"] for ch in checks if ch["gating"])
     report["verdict"] = replication.REPLICATED if ok else replication.FAILURE
+    efold = sup.get("error_e_folding_ms")
     summary = [replication.summary_line(ol["flight"]), replication.summary_line(sup) +
-               f"; stays within tolerance for {1e3 * sup['within_s']:.0f} ms"]
+               f"; stays within tolerance for {1e3 * sup['within_s']:.0f} ms" +
+               (f"; its error grows by e every {efold:.0f} ms (unstable without feedback)" if efold else "")]
     if "closed_loop" in report:
         c = report["closed_loop"]
         summary.append(replication.summary_line(c) + f"; omega {c['omega']:.3g} rad/s, feedback RMS "

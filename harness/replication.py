@@ -116,6 +116,16 @@ def summary_line(c):
     return text
 
 
+def growth_rate(t, q_sim, q_ref, lo=math.radians(0.01), hi=math.radians(5.0)):
+    """Exponential growth rate [1/s] of the largest angle error while it lies between lo and hi
+    [rad] (a log-linear fit; None if fewer than 5 samples qualify): an unstable mode's rate."""
+    e = np.max(np.abs(np.asarray(q_sim)[:, 2:] - np.asarray(q_ref)[:, 2:]), axis=1)
+    sel = np.isfinite(e) & (e > lo) & (e < hi)
+    if np.count_nonzero(sel) < 5:
+        return None
+    return float(np.polyfit(np.asarray(t)[sel], np.log(e[sel]), 1)[0])
+
+
 def torque_rms_ratio(fb, tau_id):
     """RMS of the feedback torques over RMS of the inverse-dynamics torques (all joints together)."""
     fb, tau_id = np.asarray(fb, dtype=float), np.asarray(tau_id, dtype=float)
@@ -229,6 +239,11 @@ def open_loop(case, coupling, offset=0.0, progress=None):
         t = np.unique(np.concatenate([[a], t, [b]]))
         c = compare(t, sample(res, t), case.q_ref(t), a, b, tol, name=f"open-loop {name}")
         c["start_offset_s"] = float(offset)
+        if name == "support":
+            tc = res.data["time"]
+            rate = growth_rate(tc, res.state()[0], case.q_ref(tc))
+            c["error_growth_rate_per_s"] = rate
+            c["error_e_folding_ms"] = 1e3 / rate if rate and rate > 0 else None
         if res.partial:
             c["partial"] = res.failure
         out[name] = c
