@@ -112,6 +112,15 @@ def build_model(model, out_dir, work):
     return fmu
 
 
+def validate(fmu):
+    """fmpy.validate_fmu's problems (a list of strings; empty when valid or fmpy is not installed)."""
+    try:
+        from fmpy.validation import validate_fmu
+    except ImportError:
+        return []
+    return validate_fmu(str(fmu))
+
+
 def build(out_dir, force=False, quiet=False):
     """Build both FMUs into out_dir unless they are up to date; return their paths."""
     out_dir = Path(out_dir)
@@ -125,9 +134,13 @@ def build(out_dir, force=False, quiet=False):
         return fmus
     with tempfile.TemporaryDirectory(dir=out_dir, prefix=".work-") as work:
         for model in MODELS:
-            build_model(model, out_dir, work)
+            fmu = build_model(model, out_dir, work)
+            problems = validate(fmu)
+            if problems:
+                fmu.unlink()
+                raise RuntimeError(f"{fmu}: fmpy.validate_fmu: " + "; ".join(problems))
             if not quiet:
-                print(f"[build_native] built {out_dir / (model + '.fmu')}", file=sys.stderr)
+                print(f"[build_native] built {fmu} (valid)", file=sys.stderr)
     tmp = stamp.with_name(stamp.name + ".tmp")
     tmp.write_text(want + "\n")
     tmp.replace(stamp)
