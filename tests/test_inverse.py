@@ -142,6 +142,14 @@ def test_phases_detected_match_meta():
     np.testing.assert_allclose(inv.phases.switches, [meta["touchdown"], meta["takeoff"], meta["landing"]], atol=1e-4)
 
 
+def test_phases_detected_on_noisy_recording():
+    """With 1 mm / 0.3 deg noise the crossings of the smoothed ankle height still land within 1 ms."""
+    p, coef, meta = case_inputs(PIKE)
+    rec = recording.read_recording(PIKE / "recording_noisy.csv")
+    inv = inverse.prepare(rec.time, rec.q, p, coef, meta=None)
+    np.testing.assert_allclose(inv.phases.switches, [meta["touchdown"], meta["takeoff"], meta["landing"]], atol=1e-3)
+
+
 def test_phases_from_meta_are_checked():
     with pytest.raises(ValueError, match="touchdown < takeoff < landing"):
         phases.from_meta({"touchdown": 0.5, "takeoff": 0.4, "landing": 1.0}, 0.0, 2.0)
