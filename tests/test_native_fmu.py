@@ -85,18 +85,21 @@ def _callbacks():
         from fmpy import calloc, free
         from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy.logging import addLoggerProxy
 
         def log(env, name, status, category, message):
             _LOGS.setdefault(name.decode(), []).append((status, message.decode()))
 
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))  # formats the printf-style messages in C
-        _CALLBACKS.append(cb)
-    return _CALLBACKS[0]
+        _CALLBACKS.extend([cb, fmi2CallbackLoggerTYPE(log)])
+    from fmpy.logging import addLoggerProxy
+    # The proxy (which formats printf-style messages in C) forwards to the Python logger registered
+    # last in the process: register ours again for every instance, in case another test registered.
+    cb, log = _CALLBACKS
+    cb.logger = log
+    addLoggerProxy(ctypes.byref(cb))
+    return cb
 
 
 class Slave:
