@@ -785,3 +785,28 @@ def test_simulate_fmu_default_experiment(native):
     # sin(pi) = 1.2e-16 in floating point: the "upright" segments feel a ~1e-16 N m gravity torque
     assert np.all(np.abs(r["phi_trunk"] - interface.DEFAULT_START["phi_trunk"]) < 1e-12)
     assert np.all(np.abs(r["w_thigh"]) < 1e-12)
+
+
+def test_outputs_in_initialization_mode_follow_start_values(native):
+    """Before exitInitializationMode the outputs are those of the *_start values set so far."""
+    from fmpy.fmi2 import FMU2Slave
+
+    md, unzipdir = _unzip(native["Athlete"])
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    f = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir, modelIdentifier="Athlete", instanceName="init")
+    f.instantiate(callbacks=_callbacks())
+    try:
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.setReal([vr["y_hip_start"], vr["phi_thigh_start"]], [2.0, 0.3])
+        y, ankle_y = f.getReal([vr["y_hip"], vr["ankle_y"]])
+        p = default_params()
+        q = np.array([interface.DEFAULT_START[n] for n in model.COORDINATES])
+        q[1], q[3] = 2.0, 0.3
+        assert y == 2.0
+        assert ankle_y == pytest.approx(model.point_position(p, q, "ankle")[1], abs=1e-14)
+        f.exitInitializationMode()
+        assert f.getReal([vr["y_hip"]])[0] == 2.0
+    finally:
+        f.terminate()
+        f.freeInstance()
