@@ -5,8 +5,9 @@ one System "Somersault" with the two components, their connectors (inputs, outpu
 parameters that are bound), the connections of interface.ATHLETE_TO_BED / BED_TO_ATHLETE, six
 system inputs tau_* [N m] connected to the athlete's torque inputs, inline parameter sets (body,
 g, initial state; bed coefficients) and a DefaultExperiment whose annotation
-"org.somersault-fmu.master" carries the master's coupling settings. `load` reads it back into a
-master.System and master.Coupling, so `master.run` can run from the file.
+"org.somersault-fmu.master" carries the master's coupling settings. `Package.load` reads it back
+into a master.System and master.Coupling; `run(path, torque)` runs the master from the file.
+`python -m harness.ssp` writes build/Somersault.ssp (the back pike body from its touchdown state).
 """
 
 import shutil
@@ -159,6 +160,16 @@ class Package:
                                         max_iter=int(m.get("maxIter")),
                                         contact_step=None if cs is None else float(cs))
         return system, coupling, start, stop
+
+
+def run(path, torque=None, feedback=None, start_time=None, stop_time=None, progress=None):
+    """Run the master from an SSP file: its FMUs, parameters, connections, coupling settings and
+    default experiment (start/stop times can be overridden) [s]. Returns a master.Result."""
+    from . import master
+    with Package(path) as pkg:
+        system, coupling, t0, t1 = pkg.load()
+        return master.run(system, t0 if start_time is None else start_time, t1 if stop_time is None else stop_time,
+                          torque or master.zero_torque, feedback=feedback, coupling=coupling, progress=progress)
 
 
 def write_default(path=None, case_dir=None):

@@ -41,6 +41,8 @@ def test_ssp_is_valid_and_runs_identically(system, tmp_path):
         assert sys2.athlete_to_bed == system.athlete_to_bed and sys2.bed_to_athlete == system.bed_to_athlete
         from_file = master.run(sys2, t0, t1, tau, coupling=coupling2)
     assert direct.data["in_contact"].max() == 1.0  # the run reaches the bed
+    again = ssp.run(path, tau)
+    assert np.array_equal(again.data["y_hip"], direct.data["y_hip"])
     for name in direct.data.dtype.names:  # bit for bit
         assert np.array_equal(direct.data[name], from_file.data[name], equal_nan=True), name
 
