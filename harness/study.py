@@ -3,6 +3,7 @@
 Study file (YAML or JSON), keys:
     name: back_pike_control_errors       # optional
     start: takeoff                       # takeoff (default), touchdown or recording (its first sample)
+    feedback: {omega: 40, zeta: 1.0}     # optional joint feedback around the reference motion [rad/s, -]
     tolerance_deg: 30                    # completed if |rotation - 360 deg| <= this (study_outcomes)
     horizon_after_landing_s: 0.4         # the run ends this long after the reference landing [s]
     fmu: {step: 0.001}                   # options of the FMU engine (harness.master.Coupling)
@@ -24,6 +25,7 @@ study_store), study.json (what the results belong to: the setup's digest, the st
 A rerun with the same study and setup skips the runs already in results.csv.
 """
 
+import functools
 import hashlib
 import itertools
 import json
@@ -42,8 +44,8 @@ from .paths import ATHLETE_FMU, BED_FILE, BED_FMU, DEFAULT_BODY, RECORDINGS
 from .study_engine import ENGINES, FmuBundle, Setup
 from .study_store import ResultsFile, read_results
 
-STUDY_KEYS = ("name", "description", "start", "tolerance_deg", "horizon_after_landing_s", "fmu", "direct", "runs",
-              "grids")
+STUDY_KEYS = ("name", "description", "start", "feedback", "tolerance_deg", "horizon_after_landing_s", "fmu", "direct",
+              "runs", "grids")
 STARTS = ("takeoff", "touchdown", "recording")
 HORIZON_AFTER_LANDING = 0.4  # [s] default
 RESULTS = "results.csv"
@@ -76,6 +78,7 @@ class Study:
     runs: tuple
     tolerance_deg: float = 30.0
     start: str = "takeoff"
+    feedback: dict = None
     horizon_after_landing_s: float = HORIZON_AFTER_LANDING
     fmu: dict = None
     direct: dict = None
@@ -149,6 +152,15 @@ def parse_study(data, source="study"):
         raise ValueError(f"{source}: tolerance_deg = {tol} must be in (0, 180)")
     if not after > 0:
         raise ValueError(f"{source}: horizon_after_landing_s = {after} must be > 0 [s]")
+    feedback = data.get("feedback")
+    if feedback is not None:
+        if not isinstance(feedback, dict) or set(feedback) - {"omega", "zeta"} or "omega" not in feedback:
+            raise ValueError(f"{source}: feedback: expected {{omega: natural frequency [rad/s], zeta: damping "
+                             f"ratio (default 1)}}, got {feedback!r}")
+        feedback = {"omega": float(feedback["omega"]), "zeta": float(feedback.get("zeta", 1.0))}
+        if not (feedback["omega"] > 0 and feedback["zeta"] >= 0):
+            raise ValueError(f"{source}: feedback: omega = {feedback['omega']} must be > 0 rad/s and "
+                             f"zeta = {feedback['zeta']} >= 0")
     start = data.get("start", "takeoff")
     if start not in STARTS:
         raise ValueError(f"{source}: start = {start!r}; expected one of {', '.join(STARTS)}")
@@ -156,7 +168,7 @@ def parse_study(data, source="study"):
         if data.get(key) is not None and not isinstance(data[key], dict):
             raise ValueError(f"{source}: {key} must be a mapping of engine options")
     return Study(name=str(data.get("name", Path(source).stem)), runs=tuple(distinct.values()),
-                 tolerance_deg=tol, start=start, horizon_after_landing_s=after, fmu=dict(data.get("fmu") or {}),
+                 tolerance_deg=tol, start=start, feedback=feedback, horizon_after_landing_s=after, fmu=dict(data.get("fmu") or {}),
                  direct=dict(data.get("direct") or {}), source=str(source))
 
 
@@ -241,6 +253,13 @@ def _direction(meta, where):
 TORQUE_SOURCES = ("truth", "inverse")
 
 
+@functools.lru_cache(maxsize=4)
+def _reference_trajectory(rec, meta_mtime_ns):
+    """harness.synthesize.reference_trajectory, kept per process (it integrates the whole jump again)."""
+    from .synthesize import reference_trajectory
+    return reference_trajectory(rec)
+
+
 def load_setup(recording, study, body=None, engine="direct", torques="truth", bed=None, athlete_fmu=None,
                bed_fmu=None, grid_hz=None):
     """The Setup of a study on a recording directory (recording.csv, meta.json, truth_torques.csv, body.json).
@@ -252,7 +271,9 @@ def load_setup(recording, study, body=None, engine="direct", torques="truth", be
     Why the take-off: open loop, the support phase amplifies any torque or coupling error about
     e^(38/s * 0.37 s) ~ 1e6-fold (the paper's "conformability spoiled" in the support phase), so a
     run from before the touchdown does not land like the reference even without a perturbation;
-    the flight replicates (tests/test_study.py, report of issue 8).
+    the flight replicates (tests/test_study.py, report of issue 8). With joint feedback (study key
+    feedback: {omega, zeta}, JointFeedback around the reference motion) the whole jump replicates
+    too (omega = 40 rad/s: 0.5 deg), and a perturbation is then what the feedback leaves of it.
     torques : "truth" (default): the recording's truth_torques.csv, one cubic spline per phase (the
     torques jump at touchdown, take-off and landing); "inverse": the paper's chain, as
     `somersault replicate` does it: inverse dynamics of the smoothed recording mapped by cubic
@@ -291,14 +312,26 @@ def load_setup(recording, study, body=None, engine="direct", torques="truth", be
             raise ValueError(f"{torque_path}: no such torque file (time, tau_hip, ..., tau_neck)")
         times, values = read_torques(torque_path)
         torque = spline_torque(times, values, (touchdown, takeoff, landing))
+    grid = np.union1d(np.arange(float(r.time[0]), float(r.time[-1]), 1e-3), [float(r.time[-1])])
     if "generator" in meta:
-        from .synthesize import reference_trajectory
-        e = reference_trajectory(rec).evaluate([t0, touchdown])
+        traj = _reference_trajectory(str(rec.resolve()), (rec / "meta.json").stat().st_mtime_ns)
+        e = traj.evaluate([t0, touchdown])
         x0 = np.concatenate([e["q"][0], e["qd"][0]])
         origin = float(e["q"][1, 2])
+        reference = None
+        if study.feedback:
+            g = grid[grid <= traj.t_end]
+            ev = traj.evaluate(g)
+            reference = (g, ev["q"], ev["qd"], ev["qdd"])
     else:
         x0 = np.concatenate(inv.state(t0))
         origin = float(inv.state(touchdown)[0][2])
+        reference = (grid, inv.fit(grid, 0), inv.fit(grid, 1), inv.fit(grid, 2)) if study.feedback else None
+    feedback = None
+    if study.feedback:
+        from .study_engine import JointFeedback, ReferenceMotion
+        feedback = JointFeedback.from_frequency(p, x0[:9], study.feedback["omega"], study.feedback["zeta"],
+                                                ReferenceMotion(*reference))
     if engine not in ENGINES:
         raise ValueError(f"--engine {engine!r}: expected one of {', '.join(ENGINES)}")
     fmus = None
@@ -312,7 +345,7 @@ def load_setup(recording, study, body=None, engine="direct", torques="truth", be
     return Setup(body=body_obj, bed=bed_obj, t0=t0, x0=x0, torque=torque,
                  t_end=landing + study.horizon_after_landing_s, direction=direction,
                  tolerance=math.radians(study.tolerance_deg), engine=engine, options=options, fmus=fmus,
-                 rotation_origin=origin)
+                 rotation_origin=origin, feedback=feedback)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -96,6 +96,67 @@ _UNPACKED = {}  # per-process cache: bundle digest -> directory holding its FMU 
 
 
 @dataclass(frozen=True, eq=False)
+class ReferenceMotion:
+    """The reference motion q(t), q'(t) [m, rad, m/s, rad/s]: cubic Hermite splines through samples.
+
+    times (n,) [s], q, qd, qdd (n, 9); __call__(t) -> (q (9,), q' (9,)), held at the ends.
+    """
+
+    times: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    splines: tuple = field(init=False, repr=False)
+
+    def __post_init__(self):
+        from scipy.interpolate import CubicHermiteSpline
+        object.__setattr__(self, "splines", (CubicHermiteSpline(self.times, self.q, self.qd, axis=0),
+                                             CubicHermiteSpline(self.times, self.qd, self.qdd, axis=0)))
+
+    def __call__(self, t):
+        t = np.clip(np.asarray(t, dtype=float), self.times[0], self.times[-1])
+        return self.splines[0](t), self.splines[1](t)
+
+    def acceleration(self, t):
+        """q''(t) (9,) or (n, 9): the derivative of the q' spline."""
+        t = np.clip(np.asarray(t, dtype=float), self.times[0], self.times[-1])
+        return self.splines[1](t, 1)
+
+
+@dataclass(frozen=True, eq=False)
+class JointFeedback:
+    """Joint stiffness and damping around a reference motion, added to the (perturbed) torques.
+
+    tau_fb = kp (B q_ref(t) - B q) + kd (B q_ref'(t) - B q') per joint (B q: relative joint angles),
+    kp, kd (6,) [N m/rad, N m s/rad]. The perturbations act on the feedforward torques only: a joint
+    "switched off" loses its command, its feedback goes on (in both engines alike).
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+    reference: ReferenceMotion
+
+    @classmethod
+    def from_frequency(cls, p, q, omega, zeta, reference):
+        """Gains of one natural frequency omega [rad/s] and damping ratio zeta per joint: kp = I omega^2,
+        kd = 2 zeta I omega, I = 1 / diag(B M(q)^-1 B^T) the joint inertias at posture q (9,) [kg m^2]."""
+        M = model.mass_matrix(p, np.asarray(q, dtype=float))
+        inertia = 1.0 / np.diag(model.BT.T @ np.linalg.solve(M, model.BT))
+        return cls(kp=inertia * omega**2, kd=2.0 * zeta * inertia * omega, reference=reference)
+
+    def torque(self, t, q, qd):
+        """Feedback torques (6,) [N m] at time t [s] for the state q, q' (9,)."""
+        q_ref, qd_ref = self.reference(t)
+        return self.kp * ((q_ref - np.asarray(q)) @ model.BT) + self.kd * ((qd_ref - np.asarray(qd)) @ model.BT)
+
+    def for_master(self):
+        """The same feedback as a harness.master.Feedback."""
+        from . import master
+        return master.Feedback(kp=np.asarray(self.kp), kd=np.asarray(self.kd), reference=self.reference,
+                               reference_acc=self.reference.acceleration)
+
+
+@dataclass(frozen=True, eq=False)
 class Setup:
     """Everything a run needs besides its perturbation; small and picklable.
 
@@ -107,7 +168,8 @@ class Setup:
     |rotation - 2 pi| <= tolerance [rad]; engine : "fmu" or "direct"; options : engine options
     (fmu: step [s], contact_step [s], scheme; direct: rtol, atol, max_step [s]); fmus : FmuBundle;
     rotation_origin : trunk angle [rad] the somersault rotation is counted from (the reference's at its
-    first touchdown when the run starts later, e.g. at the take-off); None: the run's first touchdown.
+    first touchdown when the run starts later, e.g. at the take-off); None: the run's first touchdown;
+    feedback : JointFeedback added to the torques (closed loop), or None (open loop).
     """
 
     body: object
@@ -124,6 +186,7 @@ class Setup:
     fmus: FmuBundle = None
     g: float = model.G_DEFAULT
     rotation_origin: float = None
+    feedback: JointFeedback = None
 
     def __post_init__(self):
         x0 = np.asarray(self.x0, dtype=float)
@@ -158,6 +221,8 @@ class Setup:
                 "t0": self.t0, "t_end": self.t_end, "direction": self.direction,
                 "tolerance_rad": self.tolerance, "engine": self.engine, "options": dict(self.options),
                 "touchdown_x": self.touchdown_x, "rotation_origin": self.rotation_origin,
+                "feedback": None if self.feedback is None else {"kp": list(self.feedback.kp),
+                                                                  "kd": list(self.feedback.kd)},
                 "arrays_sha256": h.hexdigest(),
                 "fmus_sha256": self.fmus.digest if (self.fmus is not None and self.engine == "fmu") else None}
 
@@ -175,20 +240,23 @@ class Trajectory:
 
 
 def simulate(setup, torque, breaks=()):
-    """Run the setup's engine with the torque function `torque(t) -> (6,)` [N m]; a Trajectory."""
+    """Run the setup's engine with the torque function `torque(t) -> (6,)` [N m] (plus the setup's
+    feedback, if any); a Trajectory. breaks : times [s] where the torques jump."""
     if setup.engine == "direct":
-        return simulate_direct(setup, torque, breaks)
-    return simulate_fmu(setup, torque)
+        return simulate_direct(setup, torque, breaks, setup.feedback)
+    return simulate_fmu(setup, torque, setup.feedback)
 
 
-def simulate_fmu(setup, torque):
+def simulate_fmu(setup, torque, feedback=None):
     """Co-simulate Athlete + Bed FMUs (harness.master.run) from t0 to t_end."""
     from . import master
 
     athlete_path, bed_path = setup.fmus.paths()
     system = master.System.from_files(setup.body, setup.bed, setup.x0, setup.g, athlete_path, bed_path)
     opts = {k: v for k, v in setup.options.items() if k in ("step", "contact_step", "scheme", "iterative")}
-    res = master.run(system, setup.t0, setup.t_end, torque=torque, coupling=master.Coupling(**opts))
+    res = master.run(system, setup.t0, setup.t_end, torque=torque,
+                     feedback=None if feedback is None else feedback.for_master(),
+                     coupling=master.Coupling(**opts))
     d = res.data
     q, qd = res.state() if d.size else (np.zeros((0, 9)), np.zeros((0, 9)))
     return Trajectory(t=np.asarray(d["time"]), q=q, qd=qd, Ry=np.asarray(d["bed_Ry"]),
@@ -199,7 +267,7 @@ def _ankle_height(p, x, surface_y):
     return model.point_position(p, x[:9], "ankle")[1] - surface_y
 
 
-def simulate_direct(setup, torque, breaks=()):
+def simulate_direct(setup, torque, breaks=(), feedback=None):
     """Integrate the equations of motion with the bed law, phase by phase, to the landing touchdown.
 
     Landing = the first touchdown after a lift-off (or after t0 if the run starts airborne and
@@ -247,6 +315,8 @@ def simulate_direct(setup, torque, breaks=()):
         def rhs(_t, y, xtd=xtd_now, c=contact):
             R = reaction(y, xtd) if c else None
             tau = np.asarray(torque(_t), dtype=float)
+            if feedback is not None:
+                tau = tau + feedback.torque(_t, y[:9], y[9:])
             return np.concatenate([y[9:], model.accelerations(p, y[:9], y[9:], tau, R)])
 
         def event(_t, y):

@@ -536,3 +536,19 @@ def test_cli_bad_study_file_exits_2_and_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "s.yaml: runs[0]" in err and "unknown joint" in err and "wrist" in err
     assert not out.exists()
+
+
+def test_feedback_makes_the_whole_jump_replicate():
+    from harness.paths import DATA
+    from harness.study import load_setup, load_study
+    from harness.study_engine import simulate
+    rec = _recording()
+    study = load_study(DATA / "studies" / "back_pike_full_jump_feedback.yaml")
+    setup = load_setup(rec, study, engine="direct")
+    assert setup.t0 == 0.0 and setup.feedback is not None
+    out = outcomes(setup, simulate(setup, setup.torque))
+    summary = json.loads((rec / "meta.json").read_text())["summary"]
+    # closed loop at 40 rad/s from before the touchdown: measured 0.53 deg, 0.3 ms, 1.2 N (0.02 %)
+    assert out["class"] == "completed" and abs(out["rotation_error_rad"]) < math.radians(1.0)
+    assert out["landing_time_s"] == pytest.approx(summary["landing_s"], abs=2e-3)
+    assert out["peak_bed_force_N"] == pytest.approx(summary["peak_bed_force_N"], rel=2e-3)
