@@ -31,7 +31,7 @@ setup_venv() {
 build_fmus() {
   local stamp="build/.fmu-sources.sha256"
   local want
-  want=$(find fmu -type f \( -name '*.py' -o -name '*.c' -o -name '*.h' \) -not -path '*/__pycache__/*' \
+  want=$(find fmu -type f -name '*.py' -not -path '*/__pycache__/*' -not -path 'fmu/native/*' \
          | LC_ALL=C sort | xargs cat | sha256sum | cut -d' ' -f1)
   if [ -f build/Athlete.fmu ] && [ -f build/Bed.fmu ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     log "FMUs up to date"
@@ -43,8 +43,14 @@ build_fmus() {
   echo "$want" > "$stamp"
 }
 
+build_native_fmus() {
+  # Native C FMUs of the same models (build/native/*.fmu); the script skips an up-to-date build.
+  "$py" fmu/native/build_native.py --out build/native
+}
+
 setup_venv
 build_fmus
+build_native_fmus
 
 case "${1:-}" in
   "") ;;
