@@ -87,3 +87,21 @@ def test_reference_files_and_check_cli(tmp_path, capsys):
     assert main(["check", str(bad), "--reference", str(ref_path)]) == 1
     (tmp_path / "junk.csv").write_text("not,a\nresult\n")
     assert main(["check", str(tmp_path / "junk.csv"), "--reference", str(ref_path)]) == 2
+
+
+@pytest.mark.skipif(not (paths.RECORDINGS / "back_pike" / "recording.csv").is_file(), reason="no back pike recording")
+def test_system_reference_is_reproduced_from_its_own_files(tmp_path):
+    """What another tool's user would do: run Somersault.ssp with Somersault_in.csv and check the
+    result against Somersault_ref.csv (here with our master; it must match to the last bit, and
+    the check must say so)."""
+    out = tmp_path / "cc"
+    assert main(["check", "--write-references", str(out)]) == 0
+    d = out / "Somersault"
+    table = read_csv(str(d / "Somersault_in.csv"))
+    res = ssp.run(d / "Somersault.ssp", crosscheck.TableTorque(table))
+    ref = read_csv(str(d / "Somersault_ref.csv"))
+    assert np.array_equal(res.data["time"], ref["time"]) and np.array_equal(res.data["y_hip"], ref["y_hip"])
+    crosscheck.write_csv(tmp_path / "mine.csv", res.data, columns=ref.dtype.names)
+    assert main(["check", str(tmp_path / "mine.csv"), "--reference", str(d / "Somersault_ref.csv")]) == 0
+    assert ref["in_contact"].max() == 1.0
+    assert ref["bed_Ry"].max() > 1000.0  # the reference exercises the bed coupling
