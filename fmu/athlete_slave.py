@@ -6,6 +6,11 @@ integrate.rk4_interval with the inputs (joint torques [N m], bed reaction [N, N,
 ceil(h / rk4_substep) equal sub-steps. Faults never raise out of the slave (pythonfmu turns an
 exception into fmi2Fatal and drops the instance): they are logged with the variable, the value
 and the time, and doStep returns False (fmi2Discard) leaving the state at the start of the step.
+
+Speed (harness/bench_fmu.py): get_real and set_real are overridden with table look-ups (the state
+outputs are read from the list of the current state, the derived ones from a per-state cache, the
+inputs stored and checked inline); inputs are checked once at doStep by the integrator, not per
+RK4 stage; the divergence test runs on plain floats and builds its message only when it fails.
 """
 
 import math
@@ -31,6 +36,7 @@ TAU_NAMES = tuple(f"tau_{j}" for j in model.JOINTS)
 DERIVED_GROUPS = {"ankle": ("ankle_x", "ankle_y", "ankle_vx", "ankle_vy"), "com": ("com_x", "com_y"),
                   "angular_momentum": ("angular_momentum",), "energy": ("energy",)}
 DERIVED_OF = {n: g for g, names in DERIVED_GROUPS.items() for n in names}
+STATE_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
 
 
 def _drop_repeated_path(resources):
@@ -59,6 +65,8 @@ class AthleteSlave(Fmi2Slave):
         self._time = 0.0         # [s] communication point the next doStep must start at
         self._p = None           # model.Params of the current body
         self._x = np.zeros(18)
+        self._values = [0.0] * 18  # self._x as floats: the state outputs
+        self._derived = {}         # derived output name -> value, for the current state
         self._dirty = True       # parameters changed since the outputs were computed
         self._stale_groups = set(DERIVED_GROUPS)  # derived outputs not yet computed for this state
         self._initialized = False
@@ -78,13 +86,50 @@ class AthleteSlave(Fmi2Slave):
             else:
                 setattr(self, name, 0.0)
                 getter = (lambda n=name: self._get_derived(n)) if name in DERIVED_OF else \
-                    (lambda n=name: self._get_output(n))
+                    (lambda i=STATE_INDEX[name]: self._get_state_output(i))
                 self.register_variable(Real(
                     name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                     initial=Fmi2Initial.calculated, description=desc, getter=getter))
+        # Value reference -> input name (set_real) and -> state index or derived name (get_real).
+        self._input_of_vr = {vr: v.name for vr, v in self.vars.items() if v.name in self._inputs}
+        self._output_of_vr = {vr: STATE_INDEX.get(v.name, v.name) for vr, v in self.vars.items()
+                              if v.name in STATE_INDEX or v.name in DERIVED_OF}
         self._initialize_state()
 
     # --- setters and getters -------------------------------------------------------------
+    def set_real(self, vrs, values):
+        """fmi2SetReal: inputs stored and checked inline, anything else through its setter."""
+        inputs = self._input_of_vr
+        for vr, value in zip(vrs, values):
+            name = inputs.get(vr)
+            if name is None:
+                super().set_real([vr], [value])   # parameters: their setters check them
+                continue
+            value = float(value)
+            setattr(self, name, value)
+            if value - value == 0.0:   # finite (inf - inf and nan - nan are nan)
+                if self._bad:
+                    self._bad.pop(name, None)
+            else:
+                self._set_input(name, value)   # records and logs it
+
+    def get_real(self, vrs):
+        """fmi2GetReal: state outputs from the state list, derived ones cached per state, others by getter."""
+        if self._dirty:
+            self._initialize_state()
+        outputs, values, derived = self._output_of_vr, self._values, self._derived
+        out = []
+        for vr in vrs:
+            key = outputs.get(vr)
+            if key is None:
+                out.extend(super().get_real([vr]))
+            elif key.__class__ is int:
+                out.append(values[key])
+            else:
+                value = derived.get(key)
+                out.append(self._get_derived(key) if value is None else value)
+        return out
+
     def _set_input(self, name, value):
         value = float(value)
         setattr(self, name, value)
@@ -121,10 +166,10 @@ class AthleteSlave(Fmi2Slave):
             return f"{name} = {value} must be > 0"
         return None
 
-    def _get_output(self, name):
+    def _get_state_output(self, index):
         if self._dirty:
             self._initialize_state()
-        return getattr(self, name)
+        return self._values[index]
 
     # --- FMI life cycle --------------------------------------------------------------------
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -178,7 +223,7 @@ class AthleteSlave(Fmi2Slave):
             return self._discard(f"Athlete: expected currentCommunicationPoint = {self._time!r} s "
                                  f"but was {t!r} s (a step must continue the last one)")
         tau = np.array([getattr(self, n) for n in TAU_NAMES])
-        reaction = np.array([self.bed_Rx, self.bed_Ry, self.bed_MA])
+        reaction = np.array((self.bed_Rx, self.bed_Ry, self.bed_MA))
         try:
             with np.errstate(all="ignore"):  # overflow is reported below, not as a numpy warning
                 x = integrate.rk4_interval(self._p, self._x, h, self.rk4_substep, tau, reaction)
@@ -187,9 +232,12 @@ class AthleteSlave(Fmi2Slave):
             return self._discard(f"Athlete: diverging state: RK4 from t = {t!r} s with h = {h!r} s "
                                  f"became not finite or singular ({exc}); state kept at t = {t!r} s")
         values = x.tolist()
-        problem = self._divergence(values, t + h)
-        if problem is not None:
-            return self._discard(problem + f" (step from t = {t!r} s, h = {h!r} s; state kept at t = {t!r} s)")
+        # The checks of _divergence on floats; its message only when one fails (or sum overflows).
+        if not (math.isfinite(sum(values)) and math.hypot(values[9], values[10]) <= self.max_speed
+                and max(map(abs, values[11:])) <= self.max_rate):
+            problem = self._divergence(values, t + h)
+            if problem is not None:
+                return self._discard(problem + f" (step from t = {t!r} s, h = {h!r} s; state kept at t = {t!r} s)")
         self._x = x
         self._time = t + h
         self._update_outputs(values)
@@ -221,8 +269,8 @@ class AthleteSlave(Fmi2Slave):
 
     def _update_outputs(self, values=None):
         """Coordinates and rates now; the derived outputs on first read (most masters read a few)."""
-        for name, value in zip(STATE_NAMES, self._x.tolist() if values is None else values):
-            setattr(self, name, value)
+        self._values = self._x.tolist() if values is None else values
+        self._derived = {}
         self._stale_groups = set(DERIVED_GROUPS)
 
     def _get_derived(self, name):
@@ -235,26 +283,25 @@ class AthleteSlave(Fmi2Slave):
                 self._compute_group(group)
             except Exception as exc:  # never raise out of a getter (pythonfmu: fmi2Fatal)
                 for n in DERIVED_GROUPS[group]:
-                    setattr(self, n, math.nan)
+                    self._derived[n] = math.nan
                 self._log(f"Athlete: output {name} at t = {self._time!r} s failed: {type(exc).__name__}: {exc}",
                           Fmi2Status.error)
-        return getattr(self, name)
+        return self._derived[name]
 
     def _compute_group(self, group):
-        p, q, qd = self._p, self._x[:9], self._x[9:]
+        p = self._p
         if p is None:  # impossible parameters: no body to evaluate
             values = [math.nan] * len(DERIVED_GROUPS[group])
-        elif group == "ankle":
-            values = (model.point_position(p, q, "ankle").tolist()
-                      + model.point_velocity(p, q, qd, "ankle").tolist())
+        elif group == "ankle":   # point_position / point_velocity of one state, on floats
+            values = model._point_one(p, self._values[:9], self._values[9:], "ankle")
         elif group == "com":
-            values = model.point_position(p, q, "com").tolist()
+            values = model._point_one(p, self._values[:9], None, "com")
         elif group == "angular_momentum":
-            values = [float(model.angular_momentum(p, q, qd))]
+            values = [float(model.angular_momentum(p, self._x[:9], self._x[9:]))]
         else:
-            values = [float(model.energy(p, q, qd))]
+            values = [float(model.energy(p, self._x[:9], self._x[9:]))]
         for n, v in zip(DERIVED_GROUPS[group], values):
-            setattr(self, n, v)
+            self._derived[n] = v
 
     # --- FMU state: the whole state, not only the registered variables ---------------------
     def _get_fmu_state(self):

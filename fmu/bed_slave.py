@@ -6,6 +6,8 @@ inputs set just before they are read (computed on the first read after a set); t
 discrete state, the touchdown point x [m], is updated at doStep from the inputs at the step's start.
 Faults never raise out of the slave (pythonfmu turns an exception into fmi2Fatal and drops the
 instance): they are logged with the variable, the value and the time, and doStep returns False.
+get_real and set_real are overridden with table look-ups for the inputs and the Real outputs
+(harness/bench_fmu.py measures the step).
 """
 
 import math
@@ -17,7 +19,7 @@ from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Real
 
 from somersault_physics import __version__, interface
-from somersault_physics.bed import BedCoefficients, BedContact, deflection
+from somersault_physics.bed import BedCoefficients, BedContact
 
 TIME_SLACK = 1e-9  # relative slack on "the communication point continues the last one" (see athlete_slave)
 OUTPUTS = ("bed_Rx", "bed_Ry", "bed_MA", "in_contact", "deflection")
@@ -74,9 +76,44 @@ class BedSlave(Fmi2Slave):
                     name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                     initial=Fmi2Initial.calculated, description=desc,
                     getter=lambda n=name: self._get_output(n)))
+        # Value reference -> input name (set_real) and -> Real output name (get_real).
+        self._input_of_vr = {vr: v.name for vr, v in self.vars.items() if v.name in self._inputs}
+        self._output_of_vr = {vr: v.name for vr, v in self.vars.items()
+                              if v.name in OUTPUTS and v.name != "in_contact"}
         self._build()
 
     # --- setters and getters -------------------------------------------------------------
+    def set_real(self, vrs, values):
+        """fmi2SetReal: inputs stored and checked inline, anything else through its setter."""
+        inputs = self._input_of_vr
+        for vr, value in zip(vrs, values):
+            name = inputs.get(vr)
+            if name is None:
+                super().set_real([vr], [value])   # parameters: their setters check them
+                continue
+            value = float(value)
+            setattr(self, name, value)
+            self._stale = True
+            if value - value == 0.0:   # finite (inf - inf and nan - nan are nan)
+                if self._bad:
+                    self._bad.pop(name, None)
+            else:
+                self._set_input(name, value)   # records and logs it
+
+    def get_real(self, vrs):
+        """fmi2GetReal: the Real outputs computed once per set of inputs, anything else by its getter."""
+        outputs = self._output_of_vr
+        out = []
+        for vr in vrs:
+            name = outputs.get(vr)
+            if name is None:
+                out.extend(super().get_real([vr]))
+            else:
+                if self._stale:
+                    self._compute()
+                out.append(float(getattr(self, name)))
+        return out
+
     def _set_input(self, name, value):
         value = float(value)
         setattr(self, name, value)
@@ -114,7 +151,9 @@ class BedSlave(Fmi2Slave):
                 self.ankle_x, self.ankle_y, self.ankle_vx, self.ankle_vy, self.phi_foot, self.w_foot)
             self.bed_Rx, self.bed_Ry, self.bed_MA = rx, ry, ma
             self.in_contact = contact
-            self.deflection = float(deflection(self._contact.coef, self.ankle_y))
+            ay, surface = self.ankle_y, self._contact.coef.surface_y
+            # deflection(coef, ankle_y) for one float: np.where(ay < surface, surface - ay, 0.0)
+            self.deflection = surface - ay if ay < surface else 0.0
         except Exception as exc:
             self.bed_Rx = self.bed_Ry = self.bed_MA = self.deflection = math.nan
             self.in_contact = False

@@ -114,6 +114,22 @@ def bed_reaction(coef, ankle_x, ankle_y, ankle_vx, ankle_vy, phi_foot, w_foot, t
     return R, contact
 
 
+def _reaction_scalar(coef, ax, ay, avx, avy, phi4, w4, x0):
+    """bed_reaction for finite Python floats, step for step (the same roundings): ((Rx, Ry, MA), contact)."""
+    contact = ay < coef.surface_y
+    dy = coef.surface_y - ay if contact else 0.0
+    dyd = -avy
+    dy2 = dy * dy                                      # numpy's dy**2 is a square; Python's ** calls pow()
+    Ry = coef.ky2 * dy2 + coef.ky1 * dy + (coef.cy2 * dy2 + coef.cy1 * dy) * dyd
+    Ry = max(Ry, 0.0)                                  # np.maximum(Ry, 0.0): Ry unless 0.0 > Ry
+    Rx = -(coef.kx * (ax - x0) + coef.cx * avx)
+    theta = math.pi - (math.pi - (math.pi / 2 - phi4)) % (2.0 * math.pi)   # wrap_angle: np.mod is Python's %
+    k_theta = max(0.0, coef.ktheta_slope * dy + coef.ktheta_offset)
+    MA = k_theta * theta + coef.c_theta * (-w4)
+    f = 1.0 if contact else 0.0                        # R * contact, signed zeros included
+    return (Rx * f, Ry * f, MA * f), contact
+
+
 def deflection(coef, ankle_y):
     """Vertical bed deflection dy = surface_y - y_ankle in contact, else 0 [m]."""
     ay = np.asarray(ankle_y, dtype=float)
@@ -131,15 +147,20 @@ class BedContact:
         """Scalar reaction (Rx, Ry, MA) [N, N, N m] and contact flag for the current inputs.
 
         At the first contact instant, before `update` has stored it, the touchdown point is the
-        current ankle x (dx = 0).
+        current ankle x (dx = 0). Finite Python floats take a math-module path with the arithmetic
+        of bed_reaction (bit-identical results); anything else goes through bed_reaction, which
+        also raises the ValueError naming a non-finite input.
         """
         x0 = ankle_x if self.touchdown_x is None else self.touchdown_x
+        args = (ankle_x, ankle_y, ankle_vx, ankle_vy, phi_foot, w_foot, x0)
+        if all(isinstance(v, (float, int)) for v in args) and math.isfinite(sum(args)):
+            return _reaction_scalar(self.coef, *args)
         R, contact = bed_reaction(self.coef, ankle_x, ankle_y, ankle_vx, ankle_vy, phi_foot, w_foot, x0)
         return (float(R[0]), float(R[1]), float(R[2])), bool(contact)
 
     def update(self, ankle_x, ankle_y):
         """Store the touchdown point at first contact, forget it out of contact."""
-        if in_contact(self.coef, ankle_y):
+        if (ankle_y < self.coef.surface_y) if isinstance(ankle_y, float) else in_contact(self.coef, ankle_y):
             if self.touchdown_x is None:
                 self.touchdown_x = float(ankle_x)
         else:

@@ -1,12 +1,36 @@
-"""Fixed-step classical Runge-Kutta (RK4) for the athlete, inputs held over the step."""
+"""Fixed-step classical Runge-Kutta (RK4) for the athlete, inputs held over the step.
+
+Speed (harness/bench_fmu.py): one state is integrated by a fused right-hand side that evaluates
+sin/cos once per stage into preallocated arrays and reuses the constants of the step: with the hip
+rows eliminated (model.accelerations), the 7x7 system A phi'' = b has
+    A = Kr .* (c c^T + s s^T),   Kr = K - mu mu^T / m
+    b = c .* (Kr (s w^2) + Cc) + s .* (Cs - Kr (c w^2)) + B_phi^T tau + MA e_foot
+    Cc = (lev_A - mu / m) Rx,    Cs = (lev_A - mu / m) Ry
+(the terms of model.accelerations regrouped: mu (mu . v) / m folded into Kr; gravity's -g mu s on
+the angles and its hip counterpart + (m g / m) mu s cancel exactly and are left out), and
+H'' = ([Rx, Ry - m g] + [mu . (s w^2), -mu . (c w^2)] - [mu . (c phi''), mu . (s phi'')]) / m.
+It agrees with model.accelerations to round-off (tests/test_physics_fast.py). Inputs are checked
+once per call, not per stage; a result that is not finite (a stage overflowed, or A singular) is
+recomputed by the reference stages on model.accelerations, which raise the errors they always did.
+"""
+
+import math
 
 import numpy as np
 
+from . import model
 from .model import accelerations
 
+try:  # numpy's solve gufunc without the wrapper of np.linalg.solve (see model.py)
+    from numpy.linalg._umath_linalg import solve1 as _solve1
+except ImportError:  # pragma: no cover - other numpy versions
+    _solve1 = None
 
-def rk4_step(p, x, h, tau, reaction):
-    """Advance the state x = [q, q'] (18,) by one RK4 step of h [s] with tau and reaction held."""
+_N_X = 2 * model.N_Q
+
+
+def _reference_step(p, x, h, tau, reaction):
+    """One classical RK4 step on model.accelerations (checks every stage); state (18,)."""
 
     def rhs(y):
         return np.concatenate([y[9:], accelerations(p, y[:9], y[9:], tau, reaction)])
@@ -18,10 +42,111 @@ def rk4_step(p, x, h, tau, reaction):
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+def _finite_vector(value, size):
+    """`value` as a float64 array (size,) if it is one and finite, else None (the slow path decides)."""
+    if type(value) is not np.ndarray or value.dtype != np.float64:
+        try:
+            value = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            return None
+    if value.shape != (size,) or not math.isfinite(value.dot(value)):
+        return None
+    return value
+
+
+def _fused_steps(p, x, h, n, tau, reaction):
+    """n RK4 steps of h [s] from x (18,) with the fused right-hand side; inputs checked by the caller."""
+    m, Kr, mu = p.total_mass, p._Kr, p.mu
+    if reaction is None:
+        Rx = Ry = MA = 0.0
+    else:
+        Rx, Ry, MA = reaction.tolist()
+    base = _BT_PHI_DOT(tau) if tau is not None else np.zeros(7)
+    base[3] += MA
+    Ryg = Ry - p._mg
+    Cc = p._lev_minus_mu_m * Rx
+    Cs = p._lev_minus_mu_m * Ry
+    cs = np.empty((2, 7))
+    c, s = cs[0], cs[1]
+    csT = cs.T
+    cws = np.empty((2, 7))
+    cw, sw = cws[0], cws[1]
+    cos, sin, mul, solve = np.cos, np.sin, np.multiply, _solve1
+
+    def stage(y, k):
+        """k = [q', q''] (18,) at y = [q, q'] (18,)."""
+        phi = y[2:9]
+        cos(phi, c)
+        sin(phi, s)
+        w2 = y[11:] ** 2
+        mul(c, w2, cw)
+        mul(s, w2, sw)
+        P = cws.dot(Kr)                    # rows (Kr c w^2, Kr s w^2): Kr is symmetric
+        cwmu, swmu = cws.dot(mu).tolist()
+        b = c * (P[1] + Cc)
+        t = Cs - P[0]
+        t *= s
+        b += t
+        b += base
+        A = csT.dot(cs)                    # c c^T + s s^T = cos(phi_j - phi_k)
+        A *= Kr
+        phidd = solve(A, b, signature="dd->d")
+        a0, a1 = cs.dot(mu * phidd).tolist()
+        k[:9] = y[9:]
+        k[9] = (Rx + swmu - a0) / m
+        k[10] = (Ryg - cwmu - a1) / m
+        k[11:] = phidd
+
+    k1, k2, k3, k4 = np.empty((4, _N_X))
+    y = np.empty(_N_X)
+    half, sixth = 0.5 * h, h / 6.0
+    for _ in range(n):
+        # The classical RK4 combination, term by term as in _reference_step.
+        stage(x, k1)
+        mul(k1, half, y)
+        y += x
+        stage(y, k2)
+        mul(k2, half, y)
+        y += x
+        stage(y, k3)
+        mul(k3, h, y)
+        y += x
+        stage(y, k4)
+        acc = k2 * 2.0
+        acc += k1
+        k3 *= 2.0
+        acc += k3
+        acc += k4
+        acc *= sixth
+        x = acc + x
+    return x
+
+
+_BT_PHI_DOT = model._BT_PHI.dot
+
+
+def _steps(p, x, h, n, tau, reaction):
+    """n RK4 steps of h [s]: fused when the inputs allow it, else (or on a non-finite result) reference."""
+    xf = _finite_vector(x, _N_X)
+    tauf = None if tau is None else _finite_vector(tau, 6)
+    reactf = None if reaction is None else _finite_vector(reaction, 3)
+    if (_solve1 is not None and xf is not None and (tau is None or tauf is not None)
+            and (reaction is None or reactf is not None)):
+        y = _fused_steps(p, xf, h, n, tauf, reactf)
+        if math.isfinite(y.dot(y)):
+            return y
+    for _ in range(n):
+        x = _reference_step(p, x, h, tau, reaction)
+    return x
+
+
+def rk4_step(p, x, h, tau, reaction):
+    """Advance the state x = [q, q'] (18,) by one RK4 step of h [s] with tau and reaction held."""
+    return _steps(p, x, h, 1, tau, reaction)
+
+
 def rk4_interval(p, x, dt, h_max, tau, reaction):
     """Advance x over dt [s] in ceil(dt / h_max) equal RK4 sub-steps; returns the new state (18,)."""
     n = max(1, int(np.ceil(dt / h_max - 1e-9)))
     h = dt / n
-    for _ in range(n):
-        x = rk4_step(p, x, h, tau, reaction)
-    return x
+    return _steps(p, x, h, n, tau, reaction)

@@ -95,6 +95,16 @@ class Params:
             "_mg": m * float(self.g),
             "_lev_ankle": np.array([0.0, self.lengths["l2"], self.lengths["l3"], 0.0, 0.0, 0.0, 0.0]),
         }
+        # integrate.py's fused RK4 stage: the ankle lever less the hip-elimination term mu / m.
+        derived["_lev_minus_mu_m"] = derived["_lev_ankle"] - mu / m
+        # Lever rows of the named points (point_levers) and their nonzero entries (the one-state path).
+        levers = {name: _lever_row(self.lengths, name) for name in _LEVER_TABLE}
+        levers["com"] = np.asarray(self.mu, float) / m
+        for row in levers.values():
+            row.setflags(write=False)
+        derived["_levers"] = levers
+        derived["_lever_terms"] = {name: tuple((j, float(v)) for j, v in enumerate(row.tolist()) if v != 0.0)
+                                   for name, row in levers.items()}
         for name, value in derived.items():
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
@@ -179,35 +189,82 @@ def gravity_forces(p, q):
     return f
 
 
+# Point P = H + sum_j lever_j e(phi_j): {name: {angle index: key of Params.lengths}}.
+_LEVER_TABLE = {
+    "hip": {},
+    "shoulder": {0: "ls"},
+    "neck": {0: "l1"},
+    "knee": {1: "l2"},
+    "ankle": {1: "l2", 2: "l3"},
+    "toe": {1: "l2", 2: "l3", 3: "foot"},
+    "elbow": {0: "ls", 4: "l5"},
+    "wrist": {0: "ls", 4: "l5", 5: "forearm"},
+    "head_top": {0: "l1", 6: "head"},
+}
+
+
+def _lever_row(lengths, name):
+    """Lever row (7,) [m] of a named body point (not com) from the lengths of Params."""
+    lev = np.zeros(7)
+    for j, key in _LEVER_TABLE[name].items():
+        lev[j] = lengths[key]
+    return lev
+
+
+def _levers(p, name):
+    """Read-only lever row (7,) of a named point including com (cached in Params)."""
+    try:
+        return p._levers[name]
+    except KeyError:
+        raise ValueError(f"unknown point {name!r}; known: {', '.join(sorted(_LEVER_TABLE))}, com") from None
+
+
 def point_levers(p, name):
     """Lever row (7,) of a body point P = H + sum_j lever_j e(phi_j), by name."""
-    L = p.lengths
-    lev = np.zeros(7)
-    table = {
-        "hip": {},
-        "shoulder": {0: L["ls"]},
-        "neck": {0: L["l1"]},
-        "knee": {1: L["l2"]},
-        "ankle": {1: L["l2"], 2: L["l3"]},
-        "toe": {1: L["l2"], 2: L["l3"], 3: L["foot"]},
-        "elbow": {0: L["ls"], 4: L["l5"]},
-        "wrist": {0: L["ls"], 4: L["l5"], 5: L["forearm"]},
-        "head_top": {0: L["l1"], 6: L["head"]},
-    }
-    if name not in table:
-        raise ValueError(f"unknown point {name!r}; known: {', '.join(sorted(table))}, com")
-    for j, value in table[name].items():
-        lev[j] = value
-    return lev
+    if name not in _LEVER_TABLE:
+        raise ValueError(f"unknown point {name!r}; known: {', '.join(sorted(_LEVER_TABLE))}, com")
+    return _lever_row(p.lengths, name)
 
 
 POINTS = ("hip", "knee", "ankle", "toe", "shoulder", "elbow", "wrist", "neck", "head_top", "com")
 
 
+def _point_one(p, q, qd, name):
+    """Position (x, y) [m], and velocity (vx, vy) [m/s] if qd is given, of a named point; plain floats.
+
+    q, qd : one checked state each, sequences of 9 floats. The same arithmetic as the array path of
+    point_position / point_velocity: the nonzero lever terms summed in index order (numpy sums 7
+    numbers left to right, and the zero terms add nothing), so the results are bit-identical.
+    """
+    terms = p._lever_terms[name]
+    px, py = q[0], q[1]
+    sx = sy = 0.0
+    trig = []
+    for j, lev in terms:
+        c, s = math.cos(q[2 + j]), math.sin(q[2 + j])
+        trig.append((j, lev, c, s))
+        sx += lev * s
+        sy += lev * c
+    if terms:
+        px, py = px + sx, py - sy
+    if qd is None:
+        return px, py
+    vx, vy = qd[0], qd[1]
+    if terms:
+        svx = svy = 0.0
+        for j, lev, c, s in trig:
+            svx += lev * c * qd[2 + j]
+            svy += lev * s * qd[2 + j]
+        vx, vy = vx + svx, vy + svy
+    return px, py, vx, vy
+
+
 def point_position(p, q, name):
     """Position of a named point (see POINTS), shape (..., 2) [m]."""
     q = _state("q", q)
-    lev = p.mu / p.total_mass if name == "com" else point_levers(p, name)
+    lev = _levers(p, name)
+    if q.ndim == 1:
+        return np.array(_point_one(p, q.tolist(), None, name))
     phi = q[..., 2:]
     return np.stack([q[..., 0] + np.sum(lev * np.sin(phi), -1),
                      q[..., 1] - np.sum(lev * np.cos(phi), -1)], axis=-1)
@@ -216,7 +273,9 @@ def point_position(p, q, name):
 def point_velocity(p, q, qd, name):
     """Velocity of a named point, shape (..., 2) [m/s]."""
     q, qd = _state("q", q), _state("qd", qd)
-    lev = p.mu / p.total_mass if name == "com" else point_levers(p, name)
+    lev = _levers(p, name)
+    if q.ndim == 1 and qd.ndim == 1:
+        return np.array(_point_one(p, q.tolist(), qd.tolist(), name)[2:])
     phi, w = q[..., 2:], qd[..., 2:]
     return np.stack([qd[..., 0] + np.sum(lev * np.cos(phi) * w, -1),
                      qd[..., 1] + np.sum(lev * np.sin(phi) * w, -1)], axis=-1)
@@ -225,7 +284,7 @@ def point_velocity(p, q, qd, name):
 def point_jacobian(p, q, name):
     """Jacobian dP/dq of a named point, shape (..., 2, 9) [m/m, m/rad]."""
     q = _state("q", q)
-    lev = p.mu / p.total_mass if name == "com" else point_levers(p, name)
+    lev = _levers(p, name)
     phi = q[..., 2:]
     Jp = np.zeros(q.shape[:-1] + (2, N_Q))
     Jp[..., 0, 0] = Jp[..., 1, 1] = 1.0
