@@ -35,7 +35,16 @@ FORMAT_VERSION = 1
 SAMPLE_RATE = 120.0            # [Hz] the paper's camera
 T_TOUCHDOWN = 0.05             # [s] file time of the first touchdown
 T_AFTER_LANDING = 0.05         # [s] the file ends this long after the landing touchdown (on the grid)
-RTOL, ATOL = 1e-12, 1e-12      # DOP853 tolerances of every phase
+# DOP853 tolerances of every phase: near the smallest rtol scipy accepts (2.2e-14), because the
+# support phase is open-loop unstable and the forward-dynamics replay of the truth torques amplifies
+# the generator's own error by about 1e4-1e5 (measured on back_pike over the whole file: rtol 1e-12
+# 1.5e-6 rad; rtol 2.5e-14 3e-6 rad; with MAX_STEP_SUPPORT and knots 4e-8 rad)
+RTOL, ATOL = 2.5e-14, 1e-14
+# Longest step in contact [s]: the dense output (whose error the step control does not see) must be
+# as exact as the steps, because the replay's instability amplifies it (measured on back_pike:
+# no limit 3.3e-6 rad, 5e-4 s 7e-8 rad over the file)
+MAX_STEP_SUPPORT = 5e-4
+TUNE_RTOL, TUNE_ATOL = 1e-9, 1e-9  # cheaper tolerances while tuning; the final run uses RTOL, ATOL
 MAX_FLIGHT = 3.0               # [s] longest flight searched for the landing touchdown
 NOISE_POSITION = 1e-3          # [m] standard deviation of the noise on x_hip, y_hip
 NOISE_ANGLE = math.radians(0.3)  # [rad] standard deviation of the noise on the seven angles
@@ -270,9 +279,10 @@ def _ankle_event(p, settings, level, direction):
     return ev
 
 
-def _ivp(fun, t0, t1, y0, events=None):
-    sol = solve_ivp(fun, (t0, t1), y0, method="DOP853", rtol=RTOL, atol=ATOL, dense_output=True,
-                    events=events)
+def _ivp(fun, t0, t1, y0, events=None, tol=None, max_step=np.inf):
+    rtol, atol = tol if tol is not None else (RTOL, ATOL)
+    sol = solve_ivp(fun, (t0, t1), y0, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
+                    events=events, max_step=max_step)
     if sol.status < 0:
         raise RuntimeError(f"integration failed at t = {sol.t[-1]:.6f} s: {sol.message}")
     return sol
@@ -290,14 +300,43 @@ def touchdown_state(p, coef, settings):
     return y
 
 
-def simulate(p, coef, settings):
-    """Integrate one case from its touchdown state; return the Trajectory (no tuning)."""
+def schedule_knots(settings):
+    """File times where a joint blend starts or ends (the third derivative of theta jumps) [s], sorted."""
+    return sorted({T_TOUCHDOWN + m.start for m in settings.moves}
+                  | {T_TOUCHDOWN + m.start + m.duration for m in settings.moves})
+
+
+def _piecewise(fun, t, y, t_stop, events, tol, max_step, contact, x_td, knots, segments):
+    """Integrate from t to t_stop, restarting at every knot, until the first event.
+
+    Appends one Segment per piece; returns (t, y, index of the event or None).
+    """
+    for tk in [k for k in knots if t < k < t_stop] + [t_stop]:
+        sol = _ivp(fun, t, tk, y, events, tol, max_step)
+        hits = [(sol.t_events[i][0], i) for i in range(len(events or ())) if sol.t_events[i].size]
+        if hits:
+            t_ev, i = min(hits)
+            segments.append(Segment(t, float(t_ev), contact, x_td, sol.sol))
+            return float(t_ev), sol.y_events[i][0], i
+        segments.append(Segment(t, tk, contact, x_td, sol.sol))
+        t, y = tk, sol.y[:, -1]
+    return t, y, None
+
+
+def simulate(p, coef, settings, tol=None):
+    """Integrate one case from its touchdown state; return the Trajectory (no tuning).
+
+    tol : (rtol, atol) of DOP853, default (RTOL, ATOL) with MAX_STEP_SUPPORT in contact.
+    Every phase is split at the schedule's knots, so each piece has smooth right-hand sides.
+    """
     y_td = touchdown_state(p, coef, settings)
+    knots = schedule_knots(settings)
     segments = []
     # before the touchdown: free fall, integrated backwards from the touchdown state to t = 0
-    pre = _ivp(_rhs(p, coef, settings, False, 0.0), T_TOUCHDOWN, 0.0, y_td)
+    pre = _ivp(_rhs(p, coef, settings, False, 0.0), T_TOUCHDOWN, 0.0, y_td, tol=tol)
     segments.append(Segment(0.0, T_TOUCHDOWN, False, 0.0, pre.sol))
     k_level = -coef.ktheta_offset / coef.ktheta_slope if coef.ktheta_slope > 0 else 0.0  # dy where k_theta starts [m]
+    max_step = MAX_STEP_SUPPORT if tol is None else np.inf
     kinks = []
 
     def support(t0, y0, t_stop):
@@ -315,15 +354,9 @@ def simulate(p, coef, settings):
                 events = [_ankle_event(p, settings, coef.surface_y, 1.0)]
                 if k_level > 0:
                     events.append(_ankle_event(p, settings, coef.surface_y - k_level, -1.0))
-            sol = _ivp(fun, t, t_stop, y, events)
-            hits = [(sol.t_events[i][0], i) for i in range(len(events)) if sol.t_events[i].size]
-            if not hits:
-                segments.append(Segment(t, t_stop, True, x_td, sol.sol))
-                return None, sol.y[:, -1]
-            t_ev, i = min(hits)
-            segments.append(Segment(t, t_ev, True, x_td, sol.sol))
-            y = sol.y_events[i][0]
-            t = t_ev
+            t, y, i = _piecewise(fun, t, y, t_stop, events, tol, max_step, True, x_td, knots, segments)
+            if i is None:
+                return None, y
             if not deep and i == 0:
                 return t, y
             deep = not deep
@@ -332,14 +365,13 @@ def simulate(p, coef, settings):
     t_off, y_off = support(T_TOUCHDOWN, y_td, T_TOUCHDOWN + 2.0)
     if t_off is None:
         raise RuntimeError(f"{settings.name}: no take-off within 2 s of the touchdown")
-    fl = _ivp(_rhs(p, coef, settings, False, 0.0), t_off, t_off + MAX_FLIGHT,
-              y_off, [_ankle_event(p, settings, coef.surface_y, -1.0)])
-    if not fl.t_events[0].size:
+    t_land, y_land, i = _piecewise(_rhs(p, coef, settings, False, 0.0), t_off, y_off, t_off + MAX_FLIGHT,
+                                   [_ankle_event(p, settings, coef.surface_y, -1.0)], tol, np.inf,
+                                   False, 0.0, knots, segments)
+    if i is None:
         raise RuntimeError(f"{settings.name}: no landing within {MAX_FLIGHT} s of the take-off")
-    t_land = float(fl.t_events[0][0])
-    segments.append(Segment(t_off, t_land, False, 0.0, fl.sol))
     t_end = math.floor((t_land + T_AFTER_LANDING) * SAMPLE_RATE + 1e-9) / SAMPLE_RATE
-    t_back, _ = support(t_land, fl.y_events[0][0], t_end)
+    t_back, _ = support(t_land, y_land, t_end)
     if t_back is not None:
         raise RuntimeError(f"{settings.name}: took off again {t_back - t_land:.3f} s after landing")
     return Trajectory(p=p, coef=coef, settings=settings, segments=segments, touchdown=T_TOUCHDOWN,
@@ -372,12 +404,12 @@ def tuned_value(settings):
     return getattr(settings.moves[int(i)], name)
 
 
-def tune(p, coef, settings, xtol=1e-13):
+def tune(p, coef, settings, xtol=1e-10):
     """Settings whose tuned scalar makes the trunk turn exactly 2 pi * direction by the landing touchdown."""
     target = 2.0 * math.pi * settings.direction
 
     def err(v):
-        return rotation_at_landing(simulate(p, coef, _with_tuned(settings, v))) - target
+        return rotation_at_landing(simulate(p, coef, _with_tuned(settings, v), (TUNE_RTOL, TUNE_ATOL))) - target
 
     lo, hi = settings.bracket
     value = brentq(err, lo, hi, xtol=xtol, rtol=4 * np.finfo(float).eps, maxiter=100)
@@ -425,8 +457,49 @@ CASES = {
             "elbow_flexion": [(0.45, 0.25, 20), (1.05, 0.3, 10)],
             "neck_flexion": [(0.2, 0.2, -20), (0.45, 0.25, 15), (1.05, 0.3, 0)],
         }),
-        tuned="touchdown_lean", bracket=(0.0, 8.0), seed=20010401,
+        tuned="touchdown_lean", bracket=(1.0, 4.0), seed=20010401,
         notes="the paper's back somersault in pike: support about 0.37 s, pike held until the opening"),
+    "back_tuck": CaseSettings(
+        name="back_tuck", direction=1, touchdown_vy=-6.3, touchdown_vx=0.0, touchdown_lean=1.6,
+        touchdown_w_trunk=0.0, posture=(5.0, 5.0, 20.0, 20.0, 10.0, 0.0),
+        moves=_moves({
+            "knee_flexion": [(0.0, 0.18, 35), (0.16, 0.2, 0), (0.45, 0.25, 125), (1.05, 0.3, 20)],
+            "hip_flexion": [(0.0, 0.15, 20), (0.15, 0.22, -15), (0.45, 0.25, 120), (1.05, 0.3, 30)],
+            "ankle_plantarflexion": [(0.0, 0.12, 5), (0.2, 0.2, 40), (1.10, 0.3, 20)],
+            "shoulder_flexion": [(0.05, 0.3, 170), (0.45, 0.25, 60), (1.05, 0.3, 150)],
+            "elbow_flexion": [(0.45, 0.25, 70), (1.05, 0.3, 10)],
+            "neck_flexion": [(0.2, 0.2, -20), (0.45, 0.25, 20), (1.05, 0.3, 0)],
+        }),
+        tuned="touchdown_lean", bracket=(1.0, 2.5), seed=20010402,
+        notes="back somersault in tuck (hands to shins), same support phase as back_pike"),
+    "front_tuck": CaseSettings(
+        name="front_tuck", direction=-1, touchdown_vy=-6.8, touchdown_vx=0.0, touchdown_lean=-13.5,
+        touchdown_w_trunk=0.0, posture=(10.0, 5.0, 20.0, 160.0, 10.0, 0.0),
+        moves=_moves({
+            "knee_flexion": [(0.0, 0.18, 15), (0.16, 0.2, 0), (0.45, 0.25, 135), (1.2, 0.3, 40)],
+            "hip_flexion": [(0.0, 0.15, 20), (0.15, 0.22, 30), (0.45, 0.25, 130), (1.2, 0.3, 40)],
+            "ankle_plantarflexion": [(0.0, 0.12, 5), (0.2, 0.2, 40), (1.10, 0.3, 20)],
+            "shoulder_flexion": [(0.05, 0.3, 60), (0.45, 0.25, 60), (1.05, 0.3, 150)],
+            "elbow_flexion": [(0.45, 0.25, 70), (1.05, 0.3, 10)],
+            "neck_flexion": [(0.2, 0.2, 20), (0.45, 0.25, 30), (1.05, 0.3, 0)],
+        }),
+        tuned="touchdown_lean", bracket=(-14.5, -12.5), seed=20010403,
+        notes="front somersault in tuck: arms from overhead forward and down, hips back and up, "
+              "landing in a squat"),
+    "back_straight": CaseSettings(
+        name="back_straight", direction=1, touchdown_vy=-6.8, touchdown_vx=0.0, touchdown_lean=3.9,
+        touchdown_w_trunk=0.0, posture=(5.0, 5.0, 20.0, 20.0, 10.0, 0.0),
+        moves=_moves({
+            "knee_flexion": [(0.0, 0.18, 35), (0.16, 0.2, 0), (0.45, 0.2, 2), (1.10, 0.3, 40)],
+            "hip_flexion": [(0.0, 0.15, 20), (0.15, 0.22, -15), (0.45, 0.25, -5), (1.10, 0.3, 40)],
+            "ankle_plantarflexion": [(0.0, 0.12, 5), (0.2, 0.2, 40), (1.10, 0.3, 20)],
+            "shoulder_flexion": [(0.05, 0.3, 170), (0.45, 0.3, -20), (1.05, 0.3, 60)],
+            "elbow_flexion": [(0.45, 0.25, 5), (1.05, 0.3, 10)],
+            "neck_flexion": [(0.2, 0.2, -20), (0.45, 0.25, 0), (1.05, 0.3, 0)],
+        }),
+        tuned="touchdown_lean", bracket=(3.0, 4.5), seed=20010404,
+        notes="back somersault straight: arms from overhead down past the hips in flight, "
+              "landing in a squat"),
 }
 
 

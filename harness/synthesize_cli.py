@@ -68,7 +68,8 @@ def write_case(out, case, body_path=DEFAULT_BODY, bed_path=BED_FILE, force=False
                       "angle_sd_rad": synthesize.NOISE_ANGLE, "file": "recording_noisy.csv"},
             "generator": {
                 "module": "harness.synthesize", "method": "DOP853", "rtol": synthesize.RTOL,
-                "atol": synthesize.ATOL, "g": p.g, "body_file": str(Path(body_path).name),
+                "atol": synthesize.ATOL, "tune_rtol": synthesize.TUNE_RTOL, "tune_atol": synthesize.TUNE_ATOL,
+                "root_finder": "scipy.optimize.brentq", "g": p.g, "body_file": str(Path(body_path).name),
                 "bed_file": str(Path(bed_path).name), "bed": asdict(coef),
                 "tuned": settings.tuned, "tuned_value": synthesize.tuned_value(settings),
                 "settings": synthesize.settings_to_json(settings),
