@@ -19,33 +19,46 @@ def _phase(t, touchdown, takeoff, landing):
     return "support" if (touchdown <= t < takeoff) or t >= landing else "flight"
 
 
-def stick_figure(path, p, t, q, events, title, every=0.1):
+def _draw(ax, pts, i, colour, shift=0.0):
+    for chain in CHAINS:
+        xy = np.array([pts[name][i] for name in chain])
+        ax.plot(xy[:, 0] + shift, xy[:, 1], color=colour, lw=1.4, alpha=0.85)
+    head = pts["head_top"][i]
+    ax.plot(head[0] + shift, head[1], "o", color=colour, ms=3)
+
+
+def stick_figure(path, p, t, q, events, title, every=0.1, spacing=0.9):
     """Write a PNG of stick figures every `every` [s]; support red, flight blue.
 
+    Top: the figures where they are. Bottom: a film strip, each figure moved so that its hip is
+    `spacing` [m] right of the previous one (heights true), easier to read at a glance.
     t : (n,) [s]; q : (n, 9) coordinates; events : (touchdown, takeoff, landing) [s].
     """
     step = max(1, int(round(every / (t[1] - t[0]))))
-    fig, ax = plt.subplots(figsize=(9, 6), dpi=100)
-    ax.axhline(0.0, color="0.4", lw=1.0)
-    ax.text(0.01, 0.01, "bed (rest level)", transform=ax.get_yaxis_transform(), color="0.4", fontsize=8)
+    frames = list(range(0, len(t), step))
     pts = {name: model.point_position(p, q, name) for name in set(sum(CHAINS, ()))}
-    for i in range(0, len(t), step):
+    fig, (top, strip) = plt.subplots(2, 1, figsize=(12, 9), dpi=100,
+                                     gridspec_kw={"height_ratios": [3, 2]})
+    for ax in (top, strip):
+        ax.axhline(0.0, color="0.4", lw=1.0)
+        ax.text(0.01, 0.01, "bed (rest level)", transform=ax.get_yaxis_transform(), color="0.4", fontsize=8)
+        ax.set_aspect("equal")
+        ax.set_ylabel("y [m] (up)")
+        ax.grid(alpha=0.3)
+    for k, i in enumerate(frames):
         c = COLOURS[_phase(t[i], *events)]
-        for chain in CHAINS:
-            xy = np.array([pts[name][i] for name in chain])
-            ax.plot(xy[:, 0], xy[:, 1], color=c, lw=1.4, alpha=0.85)
-        head = pts["head_top"][i]
-        ax.plot(*head, "o", color=c, ms=3)
-    hip = q[:, :2]
-    ax.plot(hip[:, 0], hip[:, 1], color="0.6", lw=0.8, ls="--", label="hip path")
+        _draw(top, pts, i, c)
+        _draw(strip, pts, i, c, shift=k * spacing - q[i, 0])
+        strip.text(k * spacing, -1.25, f"{t[i]:.1f}", ha="center", fontsize=7, color="0.3")
+    top.plot(q[:, 0], q[:, 1], color="0.6", lw=0.8, ls="--", label="hip path")
     for phase, c in COLOURS.items():
-        ax.plot([], [], color=c, label=phase)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m] (forward)")
-    ax.set_ylabel("y [m] (up)")
-    ax.set_title(f"{title}: a figure every {every:g} s")
-    ax.legend(loc="upper right", fontsize=8)
-    ax.grid(alpha=0.3)
+        top.plot([], [], color=c, label=phase)
+    top.set_xlabel("x [m] (forward)")
+    top.set_title(f"{title}: a figure every {every:g} s")
+    top.legend(loc="upper right", fontsize=8)
+    strip.set_ylim(-1.4, None)
+    strip.set_xticks([])
+    strip.set_xlabel(f"film strip: figures {spacing:g} m apart, time [s] under each")
     fig.tight_layout()
     fig.savefig(path, metadata=_PNG_METADATA)
     plt.close(fig)
