@@ -15,7 +15,7 @@ Where the held inputs are evaluated (Coupling.scheme):
     reaction is the midpoint reaction to O(h^2): a second-order coupling. A touchdown or lift-off
     inside the step holds the reaction at the midpoint of the part in contact times that part's
     fraction. Closed-loop feedback uses q and q' predicted to the midpoint with the reference
-    motion's q'' (Feedback.reference_acc; q' held if it is not given);
+    motion's q'' (Feedback.reference_acc) or, without it, the athlete's q'' over the last step;
   - "zoh": the bed and the feedback at t_n, the plain first-order Gauss-Seidel coupling;
   - iterative=True: every step in or near contact or with feedback is repeated with rollback
     (fmi2GetFMUstate/fmi2SetFMUstate), the bed and the feedback read at the outputs interpolated
@@ -123,6 +123,12 @@ class Feedback:
     reference: object
     reference_acc: object = None  # t -> q'' (9,) of the reference, used to predict q' to the midpoint
 
+    # Midpoint coupling predicts q' to the step midpoint with reference_acc when it is given (stable
+    # for any gains: it does not see the feedback's own torque), else with the athlete's q'' over
+    # the last step, which reacts to the feedback's last torque change: second order too, but with
+    # very stiff damping (kd h / joint inertia of order 1) it oscillates; use reference_acc, the
+    # iterative mode or a smaller step there.
+
     def torque(self, t, q, qd):
         """Feedback torques (6,) [N m] at time t [s] for the state q, q' (9,)."""
         q_ref, qd_ref = self.reference(t)
@@ -153,7 +159,10 @@ class _Prefetched:
         times = t0 + np.arange(m_max + 1) * half
         try:
             values = np.asarray(fn(times), dtype=float)
-            self.values = values if values.ndim == 2 and values.shape[0] == times.size else None
+            one = np.asarray(fn(times[-1]), dtype=float)
+            # accept only a (m, k) answer whose rows are the scalar answers (not a transposed one)
+            ok = values.ndim == 2 and values.shape == (times.size,) + one.shape and np.allclose(values[-1], one)
+            self.values = values if ok else None
         except Exception:  # noqa: BLE001 - a scalar-only callable: evaluated step by step
             self.values = None
 
@@ -444,7 +453,10 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
                 # slope of q', which feeds the feedback's own torque change back and destabilises
                 # stiff gains); q from q' and that q''
                 ref = ref_at(t_fb) if ref_at is not None else None
-                acc = ref[18:] if ref is not None else 0.0
+                if ref is not None and feedback.reference_acc is not None:
+                    acc = ref[18:]
+                else:
+                    acc = slope[9:18]  # no reference q'': the athlete's last q'' (see Feedback)
                 q_fb = y[:9] + 0.5 * h * y[9:18] + 0.125 * h * h * acc
                 qd_fb = y[9:18] + 0.5 * h * acc
                 reaction = _held_reaction(bed, b_in, b_out, lambda s_: y_sig + s_ * d_sig, h, iy, surface_y)
