@@ -11,8 +11,16 @@ The FMI round trip is fmpy - physics (the slave's own bookkeeping is slave - phy
 a temporary folder with fmu/build_fmus.py.
 
     .venv/bin/python -m harness.bench_fmu [--quick]
+    .venv/bin/python -m harness.bench_fmu --compare DIR [--rounds 3]
+
+--compare measures another checkout DIR (its fmu/ and harness/, e.g. `git archive REV fmu harness
+| tar -x -C DIR`; its build/*.fmu if present) against this one: the two benchmarks run alternately
+in subprocesses, `--rounds` times each, and the best value of every row is printed before -> after.
+Two versions of the same FMU cannot share one process (pythonfmu imports its modules by name).
 """
 
+import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -183,7 +191,7 @@ def run(quick=False):
          "target": f"<= {TARGET_US:g}", "met": a["fmpy"] <= TARGET_US,
          "note": f"{where}; physics {a['physics']:.0f} us of it, FMI round trip and slave {a['fmpy'] - a['physics']:.0f} us"},
         {**row, "quantity": "Athlete physics: RK4 over 1 ms (1 sub-step) + ankle kinematics", "value": a["physics"],
-         "note": f"somersault_physics called directly; RK4 alone (4 model.accelerations) {a['rk4']:.0f} us"},
+         "note": f"somersault_physics called directly; RK4 alone (integrate.rk4_interval, 4 stages) {a['rk4']:.0f} us"},
         {**row, "quantity": "Athlete slave class called directly (set, do_step, get)", "value": a["slave"],
          "note": f"slave bookkeeping {a['slave'] - a['physics']:.0f} us over the physics"},
         {**row, "quantity": "Athlete FMI calls through fmpy: doStep / setReal 9 / getReal 6", "value": a["doStep"],
@@ -197,11 +205,48 @@ def run(quick=False):
     ]
 
 
+_LINE = re.compile(r"\s*([0-9.]+) us  (.*?)  \[(.*)\]$")
+
+
+def _run_tree(root, quick):
+    """{quantity: (value [us], note)} of one `python -m harness.bench_fmu` run in checkout `root`."""
+    root = Path(root).resolve()
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(root), str(root / "fmu")]))
+    cmd = [sys.executable, "-m", "harness.bench_fmu"] + (["--quick"] if quick else [])
+    r = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"{root}: harness.bench_fmu failed:\n{r.stderr}")
+    rows = {}
+    for line in r.stdout.splitlines():
+        m = _LINE.match(line)
+        if m:
+            rows[m.group(2)] = (float(m.group(1)), m.group(3))
+    return rows
+
+
+def compare(other, rounds=3, quick=False):
+    """Best of `rounds` alternating runs of checkout `other` (before) and this one (after): printed."""
+    best = {"before": {}, "after": {}}
+    for _ in range(rounds):
+        for label, root in (("before", other), ("after", ROOT)):
+            for q, (v, note) in _run_tree(root, quick).items():
+                if q not in best[label] or v < best[label][q][0]:
+                    best[label][q] = (v, note)
+    for q, (after, note) in best["after"].items():
+        before = best["before"].get(q, (float("nan"), "not measured"))
+        print(f"{before[0]:9.1f} -> {after:7.1f} us  {q}\n            before [{before[1]}]\n            after  [{note}]")
+
+
 def main(argv=None):
     import argparse
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    parser.add_argument("--compare", metavar="DIR", help="another checkout to measure against this one")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating runs of each with --compare")
     args = parser.parse_args(argv)
+    if args.compare:
+        compare(args.compare, args.rounds, args.quick)
+        return 0
     for r in run(args.quick):
         print(f"{r['value']:9.1f} {r['unit']}  {r['quantity']}  [{r['note']}]")
     return 0
