@@ -5,8 +5,9 @@ truth torques) on the FMU engine when the recording and the FMUs are there, else
 self-contained take-off setup (study_engine.takeoff_setup) on the direct engine; the note says which.
 Each configuration runs the same study from scratch into a temporary directory; the time is the
 whole study (pool start and the results file included, the cluster's start not). The 1- and
-2-worker measurements alternate and each is the best of the repeats, so the ratio is measured in
-one run of the benchmark on a shared machine. Target (issue 8): speed-up from 1 to 2 workers >= 1.7.
+2-worker measurements alternate (both clusters stay up) and each is the best of the repeats, so
+the ratio is measured in one run of the benchmark on a shared machine; the CPU share of a run
+(CPU time / wall time) shows how much of a core the runs actually got. Target (issue 8): speed-up from 1 to 2 workers >= 1.7.
 """
 
 import os
@@ -56,7 +57,7 @@ def run(quick=False):
     """Rows (area, quantity, value, unit, target, met, note) of the study benchmark."""
     from distributed import Client, LocalCluster
 
-    n_runs, repeats = (6, 1) if quick else (12, 2)
+    n_runs, repeats = (6, 1) if quick else (24, 3)
     study, setup, what = _case(n_runs)
     best, busy = {}, {}
 
@@ -64,15 +65,21 @@ def run(quick=False):
         if timing[0] < best.get(name, float("inf")):
             best[name], busy[name] = timing[0], timing[1:]
 
-    for _ in range(repeats):
-        for w in (1, 2):
-            keep(f"local{w}", _timed(study, setup, workers=w))
-    for w in (1, 2):
-        with LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None,
-                          silence_logs=40) as lc, Client(lc) as client:
+    clusters = [LocalCluster(n_workers=w, threads_per_worker=1, processes=True, dashboard_address=":0",
+                             silence_logs=40) for w in (1, 2)]
+    clients = [Client(c, set_as_default=False) for c in clusters]
+    try:
+        for client in clients:
             _timed(study, setup, scheduler=client)  # warm-up: imports on the workers
-            for _ in range(repeats):
-                keep(f"dask{w}", _timed(study, setup, scheduler=client))
+        # 1 and 2 workers alternate, local and Dask, so a change of the machine's load hits both
+        for _ in range(repeats):
+            for w in (1, 2):
+                keep(f"local{w}", _timed(study, setup, workers=w))
+                keep(f"dask{w}", _timed(study, setup, scheduler=clients[w - 1]))
+    finally:
+        for client, cluster in zip(clients, clusters):
+            client.close()
+            cluster.close()
     per_min = {k: n_runs / v * 60.0 for k, v in best.items()}
     load = os.getloadavg()[0]
     note = f"{n_runs} runs of {what}; best of {repeats}; load average {load:.1f} on {os.cpu_count()} cores"

@@ -123,7 +123,7 @@ def run_dask(setup, runs, address, on_result, on_error, key_prefix="somersault-r
         for r in runs:
             f = client.submit(execute, setup_future, r, key=f"{key_prefix}-{r.run_id}", pure=False)
             futures[f.key] = (f, r)
-        for fut in dask_completed([f for f, _ in futures.values()]):
+        for fut in dask_completed([f for f, _ in futures.values()], loop=client.loop):
             run = futures[fut.key][1]
             try:
                 row = fut.result()
