@@ -14,7 +14,17 @@ from pathlib import Path
 from .study import load_setup, load_study, run_study
 
 
+EPILOG = """study file (YAML or JSON): runs and grids of perturbations (gain, shift, noise, off per joint),
+start (takeoff | touchdown | recording), feedback {omega, zeta}, tolerance_deg; see harness/study.py
+and harness/perturbations.py, examples in data/studies/. Classes: completed if the rotation at
+landing is within 360 +- tolerance_deg (30) deg, under-/over-rotated outside, failed if the FMU (or
+the integrator) failed or no landing came before the horizon."""
+
+
 def configure(parser):
+    import argparse
+    parser.epilog = EPILOG
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("study_file", metavar="STUDY_FILE", type=Path, help="study file (YAML or JSON)")
     parser.add_argument("--recording", required=True,
                         help="recording directory (truth_torques.csv, meta.json) or a case name under data/recordings")
@@ -22,8 +32,10 @@ def configure(parser):
                         help="body file (default: the recording's body.json, else data/bodies/default.json)")
     parser.add_argument("--out", type=Path, required=True, help="results directory")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                        help="Dask scheduler address (e.g. tcp://10.0.0.5:8786); default: local processes")
-    parser.add_argument("--workers", type=int, default=None, help="local worker processes (default: one per core)")
+                        help="Dask scheduler address (e.g. tcp://10.0.0.5:8786); default: local processes. The "
+                             "workers need this package installed; the FMU files are sent to them with the tasks")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="local worker processes (default: one per core; not used with --scheduler)")
     parser.add_argument("--engine", choices=("fmu", "direct"), default="fmu",
                         help="fmu: the Athlete and Bed FMUs via the fmpy master (default); "
                              "direct: somersault_physics with solve_ivp")
