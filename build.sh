@@ -48,16 +48,24 @@ build_native_fmus() {
   "$py" fmu/native/build_native.py --out build/native
 }
 
+build_ssp() {
+  # build/Somersault.ssp embeds copies of the FMUs: rewrite it whenever they are newer.
+  if [ ! -f build/Somersault.ssp ] || [ build/Athlete.fmu -nt build/Somersault.ssp ] || [ build/Bed.fmu -nt build/Somersault.ssp ]; then
+    "$py" -m harness.ssp
+  fi
+}
+
 setup_venv
 build_fmus
 build_native_fmus
+build_ssp
 
 case "${1:-}" in
   "") ;;
   demo)
     log "running the main job on data/recordings/back_pike"
     "$venv/bin/somersault" replicate data/recordings/back_pike/recording.csv \
-      --body data/recordings/back_pike/body.json --out out/demo
+      --body data/recordings/back_pike/body.json --out out/demo --force
     ;;
   test)
     shift

@@ -363,8 +363,9 @@ class System:
     @classmethod
     def from_files(cls, body, bed, x0, g=9.81, athlete_fmu=None, bed_fmu=None):
         """A system from a Body, BedCoefficients and an initial state x0 (18,) [m, rad, m/s, rad/s]."""
-        from .paths import ATHLETE_FMU, BED_FMU
-        return cls(Path(athlete_fmu or ATHLETE_FMU), Path(bed_fmu or BED_FMU),
+        from .paths import fmu_pair
+        default_athlete, default_bed = fmu_pair()
+        return cls(Path(athlete_fmu or default_athlete), Path(bed_fmu or default_bed),
                    athlete_parameters(body, x0, g), dict(bed.to_parameters()))
 
     def with_start(self, x0):

@@ -32,7 +32,7 @@ from somersault_physics.model import COORDINATES, params_from_body
 
 from . import master, replication
 from .cli import InputError
-from .paths import ATHLETE_FMU, BED_FILE, BED_FMU
+from .paths import BED_FILE, FMU_KIND_VARIABLE, FMU_KINDS, fmu_pair
 
 FEEDBACK_RMS_LIMIT = 0.10  # feedback torques' RMS / inverse-dynamics torques' RMS (the issue)
 # closed loop "auto": the smallest natural frequency that holds the support phase times this margin
@@ -59,8 +59,11 @@ def configure(parser):
     parser.add_argument("--noise", default="auto",
                         help="smoothing: auto (GCV) or 'SIGMA_POS,SIGMA_ANGLE' [m, rad]")
     parser.add_argument("--no-figures", action="store_true", help="skip the pictures and the GIF")
-    parser.add_argument("--athlete-fmu", type=Path, default=ATHLETE_FMU, help=argparse_hidden())
-    parser.add_argument("--bed-fmu", type=Path, default=BED_FMU, help=argparse_hidden())
+    parser.add_argument("--fmus", choices=FMU_KINDS, default=None,
+                        help=f"which FMUs to co-simulate: pythonfmu (build/*.fmu) or native (build/native/*.fmu); "
+                             f"default ${FMU_KIND_VARIABLE} or pythonfmu")
+    parser.add_argument("--athlete-fmu", type=Path, default=None, help=argparse_hidden())
+    parser.add_argument("--bed-fmu", type=Path, default=None, help=argparse_hidden())
 
 
 def argparse_hidden():
@@ -110,7 +113,7 @@ def parse_noise(text):
     return np.array([pos, pos] + [ang] * 7)
 
 
-def prepare(recording, body_path, bed_path, grid_hz, noise=None, athlete_fmu=ATHLETE_FMU, bed_fmu=BED_FMU):
+def prepare(recording, body_path, bed_path, grid_hz, noise=None, athlete_fmu=None, bed_fmu=None):
     """A replication.Case from files: smoothing, phases, inverse dynamics, torque mapping."""
     from . import inverse
     t, q, meta, bed_cols = read_recording(recording)
@@ -177,6 +180,9 @@ def run(args):
             raise InputError(f"--closed-loop {args.closed_loop!r}: expected auto, off or a natural frequency [rad/s]") from None
         if not omega > 0:
             raise InputError(f"--closed-loop {omega}: the natural frequency must be > 0 rad/s")
+    default_athlete, default_bed = fmu_pair(args.fmus)
+    args.athlete_fmu = args.athlete_fmu or default_athlete
+    args.bed_fmu = args.bed_fmu or default_bed
     for f in (args.athlete_fmu, args.bed_fmu):
         if not Path(f).is_file():
             raise InputError(f"{f}: no such FMU; run ./build.sh first")
@@ -196,7 +202,7 @@ def run(args):
 
 
 def replicate(recording, body, bed, coupling, grid_hz, closed, noise, out_dir, figures=True,
-              athlete_fmu=ATHLETE_FMU, bed_fmu=BED_FMU):
+              athlete_fmu=None, bed_fmu=None):
     """The main job into out_dir (an existing folder); returns the report dict (also replication.json)."""
     t_wall = time.perf_counter()
     progress(f"smoothing {recording} and inverse dynamics on a {grid_hz:g} Hz grid")
