@@ -1,8 +1,8 @@
 """Outcomes of one simulated somersault and its class (completed / under-rotated / over-rotated / failed).
 
 Events, from the ankle height y_A(t) relative to the bed's rest level (contact while y_A < surface_y):
-  - first touchdown t_td: the first downward crossing; t0 if the run starts in contact, or if it
-    starts airborne and rising (then t0 also counts as the take-off);
+  - first touchdown t_td: the first downward crossing; t0 if the run starts in contact or touching
+    the bed and falling, or if it starts airborne and rising (then t0 also counts as the take-off);
   - take-off t_to: the first upward crossing after t_td;
   - landing t_land: the first downward crossing after t_to (linear interpolation between samples).
 Outcomes (CSV columns, SI units in the names):
@@ -72,11 +72,13 @@ def outcomes(setup, traj):
     down_i, down_t, down_s = _crossings(h, t, -1)
     up_i, up_t, up_s = _crossings(h, t, +1)
     # first touchdown
-    if h[0] < -CONTACT_EPS:
+    if h[0] < -CONTACT_EPS:                  # in the bed at t0
         i_td, t_td, phi_td = 0, t[0], q[0, 2]
-    elif com_vy0 > 0.0:
+    elif com_vy0 > 0.0:                      # airborne (or just leaving) and rising: t0 is the take-off
         i_td, t_td, phi_td = 0, t[0], q[0, 2]
         up_i, up_t, up_s = np.concatenate([[0], up_i]), np.concatenate([[t[0]], up_t]), np.concatenate([[1.0], up_s])
+    elif h[0] < CONTACT_EPS:                 # touching the bed and falling: t0 is the touchdown
+        i_td, t_td, phi_td = 0, t[0], q[0, 2]
     elif down_i.size:
         i_td, t_td, phi_td = down_i[0], down_t[0], _at(q[:, 2], down_i[0], down_s[0])
     else:

@@ -237,6 +237,24 @@ def test_start_in_contact_peak_force_and_rotation_from_touchdown():
     assert out["peak_bed_force_N"] == pytest.approx(1000.0 + last_contact, abs=1e-9)
 
 
+def test_start_touching_the_bed_and_falling_counts_as_the_touchdown():
+    # ankle height: 25 t (t - 0.2) in the bed until the take-off at 0.2 s (leaving at 5 m/s), then ballistic
+    t = np.arange(0.0, 1.4 + 5e-4, 1e-3)
+    tf = np.clip(t - 0.2, 0.0, None)
+    h = np.where(t < 0.2, 25.0 * t * (t - 0.2), 5.0 * tf - 4.905 * tf**2)
+    hd = np.where(t < 0.2, 25.0 * (2 * t - 0.2), 5.0 - 9.81 * tf)
+    q = np.tile(STAND, (t.size, 1))
+    q[:, 1] = LEG + h
+    q[:, 2] = math.pi + 2.0 * t
+    qd = np.zeros_like(q)
+    qd[:, 1], qd[:, 2] = hd, 2.0
+    out = outcomes(_setup(), Trajectory(t=t, q=q, qd=qd, Ry=np.where(h < 0, 500.0, 0.0)))
+    # landing at 0.2 + 5 / 4.905 s; the sample at t0 touches the bed (h = 0) and counts as the touchdown
+    assert out["flight_time_s"] == pytest.approx(5.0 / 4.905, abs=2e-6)
+    assert out["rotation_rad"] == pytest.approx(2.0 * (0.2 + 5.0 / 4.905), abs=1e-5)
+    assert out["peak_bed_force_N"] == 500.0
+
+
 def test_no_landing_is_failed_with_message():
     t, q, qd = _flight(t_end=0.5)
     out = outcomes(_setup(), Trajectory(t=t, q=q, qd=qd, Ry=np.zeros(t.size)))
