@@ -7,7 +7,8 @@ Engines (both return a Trajectory):
   - "direct": somersault_physics directly: model.accelerations with bed.bed_reaction, integrated by
     scipy's solve_ivp (RK45) phase by phase; touchdown and lift-off are located as events, the
     touchdown point is held through a contact, the run stops at the landing touchdown. Switch-off
-    windows of the torques are integration breakpoints.
+    windows of the torques are integration breakpoints. Options rtol, atol (1e-8), max_step [s].
+Both add the setup's JointFeedback (closed loop around the reference motion) when it has one.
 """
 
 import atexit
