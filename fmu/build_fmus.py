@@ -24,70 +24,11 @@ if str(HERE) not in sys.path:  # run as a script: make somersault_physics and th
     sys.path.insert(0, str(HERE))
 
 from somersault_physics import __version__, interface  # noqa: E402
-from somersault_physics.model import COORDINATES, RATES  # noqa: E402
+from somersault_physics.structure import base_unit, dependencies  # noqa: E402
 
 # (model, entry module, slave implementation module, variable table); module names differ per FMU.
 SLAVES = (("Athlete", HERE / "athlete_fmu.py", HERE / "athlete_slave.py", interface.ATHLETE),
           ("Bed", HERE / "bed_fmu.py", HERE / "bed_slave.py", interface.BED))
-
-# SI base-unit exponents of every unit in interface.py (FMI 2.0 BaseUnit attributes; rad counted).
-UNITS = {
-    "m": dict(m=1), "m/s": dict(m=1, s=-1), "m/s2": dict(m=1, s=-2), "s": dict(s=1),
-    "rad": dict(rad=1), "rad/s": dict(rad=1, s=-1), "kg": dict(kg=1), "kg.m2": dict(kg=1, m=2),
-    "N": dict(kg=1, m=1, s=-2), "N.m": dict(kg=1, m=2, s=-2), "J": dict(kg=1, m=2, s=-2),
-    "kg.m2/s": dict(kg=1, m=2, s=-1), "N/m2": dict(kg=1, m=-1, s=-2), "N/m": dict(kg=1, s=-2),
-    "N.s/m3": dict(kg=1, m=-2, s=-1), "N.s/m2": dict(kg=1, m=-1, s=-1), "N.s/m": dict(kg=1, s=-1),
-    "N.m/(rad.m)": dict(kg=1, m=1, s=-2, rad=-1), "N.m/rad": dict(kg=1, m=2, s=-2, rad=-1),
-    "N.m.s/rad": dict(kg=1, m=2, s=-1, rad=-1),
-}
-
-# Bed outputs on inputs (direct feedthrough, from the bed law): contact is ankle_y < surface_y,
-# so every output depends on ankle_y; Rx on dx = ankle_x - touchdown x (the touchdown point is
-# discrete state, not a variable) and dx' = ankle_vx; Ry on dy, dy'; MA on dy, theta4, theta4'.
-BED_OUTPUT_INPUTS = {
-    "bed_Rx": ("ankle_x", "ankle_y", "ankle_vx"),
-    "bed_Ry": ("ankle_y", "ankle_vy"),
-    "bed_MA": ("ankle_y", "phi_foot", "w_foot"),
-    "in_contact": ("ankle_y",),
-    "deflection": ("ankle_y",),
-}
-BED_OUTPUT_PARAMETERS = {
-    "bed_Rx": ("kx", "cx", "surface_y"),
-    "bed_Ry": ("ky2", "ky1", "cy2", "cy1", "surface_y"),
-    "bed_MA": ("ktheta_slope", "ktheta_offset", "c_theta", "surface_y"),
-    "in_contact": ("surface_y",),
-    "deflection": ("surface_y",),
-}
-
-
-def _athlete_initial_dependencies():
-    """Athlete outputs in Initialization Mode on the parameters (structural, from model.py)."""
-    body = [e[0] for e in interface.ATHLETE if e[1] == "parameter" and "_" in e[0]
-            and e[0].split("_")[-1] in ("mass", "inertia", "com", "length", "shoulder", "neck")]
-    no_inertia = [n for n in body if not n.endswith("_inertia")]
-    angles = [f"{c}_start" for c in COORDINATES[2:]]
-    rates = [f"{r}_start" for r in RATES[2:]]
-    legs = ["phi_thigh_start", "phi_shank_start", "thigh_length", "shank_length"]
-    deps = {c: (f"{c}_start",) for c in COORDINATES + RATES}
-    deps["ankle_x"] = ("x_hip_start", *legs)
-    deps["ankle_y"] = ("y_hip_start", *legs)
-    deps["ankle_vx"] = ("vx_hip_start", *legs, "w_thigh_start", "w_shank_start")
-    deps["ankle_vy"] = ("vy_hip_start", *legs, "w_thigh_start", "w_shank_start")
-    deps["com_x"] = ("x_hip_start", *angles, *no_inertia)
-    deps["com_y"] = ("y_hip_start", *angles, *no_inertia)
-    deps["angular_momentum"] = (*angles, *rates, *body)
-    deps["energy"] = ("y_hip_start", *angles, "vx_hip_start", "vy_hip_start", *rates, *body, "g")
-    return deps
-
-
-def dependencies(model_name):
-    """(outputs, initial): {output: names it depends on} in Continuous-Time Mode and at initialization."""
-    if model_name == "Athlete":
-        outputs = {e[0]: () for e in interface.ATHLETE if e[1] == "output"}  # no direct feedthrough
-        return outputs, _athlete_initial_dependencies()
-    initial = {k: BED_OUTPUT_INPUTS[k] + BED_OUTPUT_PARAMETERS[k] for k in BED_OUTPUT_INPUTS}
-    return dict(BED_OUTPUT_INPUTS), initial
-
 
 def complete_model_description(xml_bytes, model_name, table):
     """Return modelDescription.xml bytes with units, ModelStructure and generationTool added."""
@@ -114,8 +55,10 @@ def complete_model_description(xml_bytes, model_name, table):
                                f"expected its 0-based position {index[name] - 1} in interface.py")
         real = v.find("Real")
         if real is not None:
-            if unit not in UNITS:
-                raise RuntimeError(f"{model_name}: {name} has unit {unit!r} without a UnitDefinition")
+            try:
+                base_unit(unit)
+            except ValueError as exc:
+                raise RuntimeError(f"{model_name}: {name}: {exc}") from None
             real.set("unit", unit)
             if start is not None:  # shortest repr round-trips exactly; pythonfmu writes %.16g
                 real.set("start", repr(float(start)))
@@ -127,7 +70,7 @@ def complete_model_description(xml_bytes, model_name, table):
     units = etree.Element("UnitDefinitions")
     for u in used:
         unit = etree.SubElement(units, "Unit", name=u)
-        etree.SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[u].items()})
+        etree.SubElement(unit, "BaseUnit", {k: str(e) for k, e in base_unit(u).items()})
     cs.addnext(units)  # schema order: CoSimulation, UnitDefinitions, ..., ModelVariables, ModelStructure
 
     if root.find("DefaultExperiment") is None:

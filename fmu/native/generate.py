@@ -9,14 +9,13 @@ registration order), and names, causalities, units, descriptions and start value
 
 import argparse
 import hashlib
-import re
 import sys
 import uuid
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from somersault_physics import __version__, interface
-from somersault_physics.model import COORDINATES, RATES
+from somersault_physics.structure import base_unit, dependencies
 
 HERE = Path(__file__).resolve().parent
 GENERATOR = "fmu/native/generate.py"
@@ -25,55 +24,7 @@ GENERATOR = "fmu/native/generate.py"
 # fmu/athlete_fmu.py and fmu/bed_fmu.py; the test compares both modelDescriptions.
 TUNABLE = {"Athlete": ("rk4_substep", "max_speed", "max_rate"), "Bed": ()}
 BOOLEANS = ("in_contact",)
-# ModelStructure, as fmu/build_fmus.py writes it for the pythonfmu FMUs (a test compares them).
-# Outputs: the Athlete's depend on its state only (no direct feedthrough); each Bed output on the
-# inputs of its formula in the bed law. Contact is ankle_y < surface_y, so every Bed output depends
-# on ankle_y; Rx on dx = ankle_x - touchdown x (the touchdown point is discrete state) and dx'.
-BED_OUTPUT_INPUTS = {
-    "bed_Rx": ("ankle_x", "ankle_y", "ankle_vx"),
-    "bed_Ry": ("ankle_y", "ankle_vy"),
-    "bed_MA": ("ankle_y", "phi_foot", "w_foot"),
-    "in_contact": ("ankle_y",),
-    "deflection": ("ankle_y",),
-}
-BED_OUTPUT_PARAMETERS = {
-    "bed_Rx": ("kx", "cx", "surface_y"),
-    "bed_Ry": ("ky2", "ky1", "cy2", "cy1", "surface_y"),
-    "bed_MA": ("ktheta_slope", "ktheta_offset", "c_theta", "surface_y"),
-    "in_contact": ("surface_y",),
-    "deflection": ("surface_y",),
-}
-BODY_FIELDS = ("mass", "inertia", "com", "length", "shoulder", "neck")
-
-
-def _athlete_initial_dependencies():
-    """Athlete outputs in Initialization Mode on the parameters (structural, from model.py)."""
-    body = [e[0] for e in interface.ATHLETE if e[1] == "parameter" and "_" in e[0]
-            and e[0].split("_")[-1] in BODY_FIELDS]
-    no_inertia = [n for n in body if not n.endswith("_inertia")]
-    angles = [f"{c}_start" for c in COORDINATES[2:]]
-    rates = [f"{r}_start" for r in RATES[2:]]
-    legs = ["phi_thigh_start", "phi_shank_start", "thigh_length", "shank_length"]
-    deps = {c: (f"{c}_start",) for c in COORDINATES + RATES}
-    deps["ankle_x"] = ("x_hip_start", *legs)
-    deps["ankle_y"] = ("y_hip_start", *legs)
-    deps["ankle_vx"] = ("vx_hip_start", *legs, "w_thigh_start", "w_shank_start")
-    deps["ankle_vy"] = ("vy_hip_start", *legs, "w_thigh_start", "w_shank_start")
-    deps["com_x"] = ("x_hip_start", *angles, *no_inertia)
-    deps["com_y"] = ("y_hip_start", *angles, *no_inertia)
-    deps["angular_momentum"] = (*angles, *rates, *body)
-    deps["energy"] = ("y_hip_start", *angles, "vx_hip_start", "vy_hip_start", *rates, *body, "g")
-    return deps
-
-
-def dependencies(model):
-    """(outputs, initial): {output: names it depends on} at communication points and at initialization."""
-    if model == "Athlete":
-        outputs = {e[0]: () for e in interface.ATHLETE if e[1] == "output"}
-        return outputs, _athlete_initial_dependencies()
-    initial = {k: BED_OUTPUT_INPUTS[k] + BED_OUTPUT_PARAMETERS[k] for k in BED_OUTPUT_INPUTS}
-    return dict(BED_OUTPUT_INPUTS), initial
-
+# ModelStructure and units: somersault_physics.structure, shared with fmu/build_fmus.py.
 
 # Source files of each FMU, in compile order (all in sources/).
 SOURCES = {"Athlete": ("fmi2_slave.c", "athlete.c"), "Bed": ("fmi2_slave.c", "bed.c")}
@@ -86,26 +37,6 @@ DESCRIPTIONS = {
 }
 STOP_TIME = {"Athlete": 1.0, "Bed": 1.0}
 STEP_SIZE = 1e-3  # [s] default communication step
-
-# SI base units of the unit symbols used in interface.py (FMI 2.0 BaseUnit exponents).
-_SYMBOLS = {"kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "rad": {"rad": 1},
-            "N": {"kg": 1, "m": 1, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2}}
-
-
-def base_unit(unit):
-    """SI exponents {kg, m, s, rad} of a unit string like 'N.m/(rad.m)' or 'kg.m2/s'."""
-    num, _, den = unit.partition("/")
-    exps = {}
-    for part, sign in ((num, 1), (den.strip("()"), -1)):
-        for token in filter(None, part.split(".")):
-            match = re.fullmatch(r"([A-Za-z]+)(\d*)", token)
-            if match is None or match.group(1) not in _SYMBOLS:
-                raise ValueError(f"unit {unit!r}: unknown symbol {token!r}; known: {', '.join(_SYMBOLS)}")
-            power = int(match.group(2) or 1)
-            for base, e in _SYMBOLS[match.group(1)].items():
-                exps[base] = exps.get(base, 0) + sign * power * e
-    return {k: v for k, v in exps.items() if v}
-
 
 def variables(model):
     """The variable table of one model: list of dicts in value-reference order."""
