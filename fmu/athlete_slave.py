@@ -15,21 +15,18 @@ RK4 stage; the divergence test runs on plain floats and builds its message only 
 
 import math
 import re
-import sys
 
 import numpy as np
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.fmi2slave import Fmi2Slave
+from slave_stepping import SteppingChecks, drop_repeated_path
 from pythonfmu.variables import Real
 
 from somersault_physics import __version__, integrate, interface, model
 from somersault_physics.body import SEGMENTS, Body
 
 TUNABLE = ("rk4_substep", "max_speed", "max_rate")  # may change between steps; the body may not
-# Relative slack on "the communication point continues the last one": a master on the grid
-# t0 + n h and one that adds h each step differ by a few ulp, never by 1e-9 of the time.
-TIME_SLACK = 1e-9
 STATE_NAMES = model.COORDINATES + model.RATES
 TAU_NAMES = tuple(f"tau_{j}" for j in model.JOINTS)
 # Outputs computed from the state on first read after a step, in groups computed together.
@@ -39,14 +36,10 @@ DERIVED_OF = {n: g for g, names in DERIVED_GROUPS.items() for n in names}
 STATE_INDEX = {n: i for i, n in enumerate(STATE_NAMES)}
 
 
-def _drop_repeated_path(resources):
-    """Keep one sys.path entry for this FMU's resources: pythonfmu 0.7.0 inserts it once per instance."""
-    if resources and sys.path.count(resources) > 1:
-        first = sys.path.index(resources)
-        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != resources]
+class AthleteSlave(SteppingChecks, Fmi2Slave):
 
-
-class AthleteSlave(Fmi2Slave):
+    MODEL = "Athlete"
+    ALLOWED = "inputs must be finite; rk4_substep, max_speed, max_rate > 0"
 
     author = "somersault-fmu"
     description = ("Planar 7-segment trampolinist (Blajer & Czaplicki 2001), 9 coordinates, "
@@ -56,7 +49,7 @@ class AthleteSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        _drop_repeated_path(self.resources)
+        drop_repeated_path(self.resources)
         self._params = [e[0] for e in interface.ATHLETE if e[1] == "parameter"]
         self._inputs = [e[0] for e in interface.ATHLETE if e[1] == "input"]
         self._bad = {}           # variable name -> non-finite or illegal value it was set to
@@ -172,10 +165,6 @@ class AthleteSlave(Fmi2Slave):
         return self._values[index]
 
     # --- FMI life cycle --------------------------------------------------------------------
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._t0 = float(start_time)
-        self._time = self._t0
-
     def exit_initialization_mode(self):
         self._initialize_state()
         self._initialized = True
@@ -201,27 +190,8 @@ class AthleteSlave(Fmi2Slave):
             text = text.replace("Athlete parameters: ", "")
             self._fault = f"Athlete: impossible parameters at t = {self._t0!r} s: {text}"
 
-    def do_step(self, current_time, step_size):
-        try:
-            return self._do_step(current_time, step_size)
-        except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
-            self._log(f"Athlete: doStep from t = {current_time!r} s with h = {step_size!r} s failed: "
-                     f"{type(exc).__name__}: {exc}", Fmi2Status.error)
-            return False
-
-    def _do_step(self, t, h):
-        if self._fault is not None:
-            return self._discard(self._fault)
-        if self._bad:
-            name, value = next(iter(self._bad.items()))
-            kind = "input" if name in self._inputs else "parameter"
-            return self._discard(f"Athlete: {kind} {name} = {value} at t = {t!r} s is not allowed "
-                                 f"(inputs must be finite; rk4_substep, max_speed, max_rate > 0)")
-        if not (math.isfinite(h) and h > 0.0):
-            return self._discard(f"Athlete: communicationStepSize = {h!r} s at t = {t!r} s must be > 0")
-        if not abs(t - self._time) <= TIME_SLACK * max(1.0, abs(self._time)):
-            return self._discard(f"Athlete: expected currentCommunicationPoint = {self._time!r} s "
-                                 f"but was {t!r} s (a step must continue the last one)")
+    def _advance(self, t, h):
+        """One step from t of h [s], the checks of SteppingChecks passed."""
         tau = np.array([getattr(self, n) for n in TAU_NAMES])
         reaction = np.array((self.bed_Rx, self.bed_Ry, self.bed_MA))
         try:
@@ -258,14 +228,6 @@ class AthleteSlave(Fmi2Slave):
             return (f"Athlete: diverging state: {STATE_NAMES[11 + fastest]} = {rates[fastest]:.6g} rad/s at "
                     f"t = {t_end!r} s exceeds max_rate = {self.max_rate:g} rad/s")
         return None
-
-    def _discard(self, message):
-        self._log(message, Fmi2Status.discard)
-        return False
-
-    def _log(self, message, status):
-        # The FMI logger treats the message as a printf format: a literal % must be doubled.
-        self.log(message.replace("%", "%%"), status)
 
     def _update_outputs(self, values=None):
         """Coordinates and rates now; the derived outputs on first read (most masters read a few)."""

@@ -11,28 +11,23 @@ get_real and set_real are overridden with table look-ups for the inputs and the 
 """
 
 import math
-import sys
 
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.fmi2slave import Fmi2Slave
+from slave_stepping import SteppingChecks, drop_repeated_path
 from pythonfmu.variables import Boolean, Real
 
 from somersault_physics import __version__, interface
 from somersault_physics.bed import BedCoefficients, BedContact
 
-TIME_SLACK = 1e-9  # relative slack on "the communication point continues the last one" (see athlete_slave)
 OUTPUTS = ("bed_Rx", "bed_Ry", "bed_MA", "in_contact", "deflection")
 
 
-def _drop_repeated_path(resources):
-    """Keep one sys.path entry for this FMU's resources: pythonfmu 0.7.0 inserts it once per instance."""
-    if resources and sys.path.count(resources) > 1:
-        first = sys.path.index(resources)
-        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != resources]
+class BedSlave(SteppingChecks, Fmi2Slave):
 
-
-class BedSlave(Fmi2Slave):
+    MODEL = "Bed"
+    ALLOWED = "inputs must be finite; parameters are fixed after initialization"
 
     author = "somersault-fmu"
     description = ("Weightless trampoline bed (Blajer & Czaplicki 2001, Appendix A): reaction on the "
@@ -42,7 +37,7 @@ class BedSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        _drop_repeated_path(self.resources)
+        drop_repeated_path(self.resources)
         self._params = [e[0] for e in interface.BED if e[1] == "parameter"]
         self._inputs = [e[0] for e in interface.BED if e[1] == "input"]
         self._bad = {}
@@ -174,50 +169,19 @@ class BedSlave(Fmi2Slave):
         except Exception as exc:
             self._fault = f"Bed: impossible parameters at t = {self._t0!r} s: {exc}"
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self._t0 = float(start_time)
-        self._time = self._t0
-
     def exit_initialization_mode(self):
         self._build()
         self._initialized = True
         if self._fault is not None:
             self._log(self._fault, Fmi2Status.error)
 
-    def do_step(self, current_time, step_size):
-        try:
-            return self._do_step(current_time, step_size)
-        except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
-            self._log(f"Bed: doStep from t = {current_time!r} s with h = {step_size!r} s failed: "
-                     f"{type(exc).__name__}: {exc}", Fmi2Status.error)
-            return False
-
-    def _do_step(self, t, h):
-        if self._fault is not None:
-            return self._discard(self._fault)
-        if self._bad:
-            name, value = next(iter(self._bad.items()))
-            kind = "input" if name in self._inputs else "parameter"
-            return self._discard(f"Bed: {kind} {name} = {value} at t = {t!r} s is not allowed "
-                                 "(inputs must be finite; parameters are fixed after initialization)")
-        if not (math.isfinite(h) and h > 0.0):
-            return self._discard(f"Bed: communicationStepSize = {h!r} s at t = {t!r} s must be > 0")
-        if not abs(t - self._time) <= TIME_SLACK * max(1.0, abs(self._time)):
-            return self._discard(f"Bed: expected currentCommunicationPoint = {self._time!r} s "
-                                 f"but was {t!r} s (a step must continue the last one)")
+    def _advance(self, t, h):
+        """One step from t of h [s], the checks of SteppingChecks passed."""
         # The touchdown point is the ankle x at the first communication point in contact.
         self._contact.update(self.ankle_x, self.ankle_y)
         self._time = t + h
         self._stale = True
         return True
-
-    def _discard(self, message):
-        self._log(message, Fmi2Status.discard)
-        return False
-
-    def _log(self, message, status):
-        # The FMI logger treats the message as a printf format: a literal % must be doubled.
-        self.log(message.replace("%", "%%"), status)
 
     # --- FMU state: registered values plus the touchdown point and the time ----------------
     def _get_fmu_state(self):

@@ -20,6 +20,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE / "somersault_physics"
+STEPPING = HERE / "slave_stepping.py"  # shared by both slaves, bundled identically
 if str(HERE) not in sys.path:  # run as a script: make somersault_physics and the slaves importable
     sys.path.insert(0, str(HERE))
 
@@ -111,7 +112,7 @@ def build_one(model_name, script, implementation, table, out_dir):
         tmp = Path(tmp)
         package = tmp / "somersault_physics"  # a clean copy: sources only, no caches
         shutil.copytree(PACKAGE, package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        raw = FmuBuilder.build_FMU(script, dest=tmp / f"{model_name}.fmu", project_files=[package, implementation],
+        raw = FmuBuilder.build_FMU(script, dest=tmp / f"{model_name}.fmu", project_files=[package, implementation, STEPPING],
                                    canGetAndSetFMUstate=True, canInterpolateInputs=False)
         with zipfile.ZipFile(raw) as z:
             xml = z.read("modelDescription.xml")

@@ -1,0 +1,68 @@
+"""What both pythonfmu slaves share: the doStep guard, the step checks, logging, the time bookkeeping.
+
+Bundled identically into Athlete.fmu and Bed.fmu (one name, one content: whichever copy an
+interpreter imports first serves both). A slave mixes this in before Fmi2Slave, names itself in
+MODEL, keeps the communication point in self._time, records a parameter fault in self._fault and
+non-finite or illegal values in self._bad, and implements _advance(t, h).
+"""
+
+import math
+import sys
+
+from pythonfmu.enums import Fmi2Status
+
+# Relative slack on "the communication point continues the last one": a master on the grid
+# t0 + n h and one that adds h each step differ by a few ulp, never by 1e-9 of the time.
+TIME_SLACK = 1e-9
+
+
+def drop_repeated_path(resources):
+    """Keep one sys.path entry for this FMU's resources: pythonfmu 0.7.0 inserts it once per instance."""
+    if resources and sys.path.count(resources) > 1:
+        first = sys.path.index(resources)
+        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != resources]
+
+
+class SteppingChecks:
+    """doStep never raises (pythonfmu would turn it into fmi2Fatal): faults end it with fmi2Discard."""
+
+    MODEL = "FMU"
+    ALLOWED = "inputs must be finite"  # what legal values are, for the message of a bad value
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t0 = float(start_time)
+        self._time = self._t0
+
+    def do_step(self, current_time, step_size):
+        try:
+            problem = self._step_problem(current_time, step_size)
+            if problem is not None:
+                return self._discard(problem)
+            return self._advance(current_time, step_size)
+        except Exception as exc:  # never let pythonfmu turn this into fmi2Fatal
+            self._log(f"{self.MODEL}: doStep from t = {current_time!r} s with h = {step_size!r} s failed: "
+                      f"{type(exc).__name__}: {exc}", Fmi2Status.error)
+            return False
+
+    def _step_problem(self, t, h):
+        """The message of the first reason to refuse a step from t of h [s], or None."""
+        if self._fault is not None:
+            return self._fault
+        if self._bad:
+            name, value = next(iter(self._bad.items()))
+            kind = "input" if name in self._inputs else "parameter"
+            return f"{self.MODEL}: {kind} {name} = {value} at t = {t!r} s is not allowed ({self.ALLOWED})"
+        if not (math.isfinite(h) and h > 0.0):
+            return f"{self.MODEL}: communicationStepSize = {h!r} s at t = {t!r} s must be > 0"
+        if not abs(t - self._time) <= TIME_SLACK * max(1.0, abs(self._time)):
+            return (f"{self.MODEL}: expected currentCommunicationPoint = {self._time!r} s "
+                    f"but was {t!r} s (a step must continue the last one)")
+        return None
+
+    def _discard(self, message):
+        self._log(message, Fmi2Status.discard)
+        return False
+
+    def _log(self, message, status):
+        # The FMI logger treats the message as a printf format: a literal % must be doubled.
+        self.log(message.replace("%", "%%"), status)
