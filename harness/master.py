@@ -30,9 +30,13 @@ wrapped in FMUError with the FMU's logged messages) stops the run: the result so
 with `partial=True` and the failure message. Results are numpy structured arrays, `time` first.
 """
 
+import atexit
 import ctypes
 import math
+import operator
+import os
 import shutil
+import tempfile
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -151,28 +155,39 @@ class Feedback:
 
 
 class _Prefetched:
-    """A function of time evaluated once, vectorised, at every possible step midpoint and step
-    start t0 + m h_fine / 2; other times (the shortened last step) are evaluated directly."""
+    """A function of time evaluated once, vectorised, at the step times t0 + m h_fine / 2 a run can
+    ask for (every m, or only the m of one parity: the midpoints or the starts of equal steps);
+    other times (the shortened last step) are evaluated directly. Values as lists of floats."""
 
-    def __init__(self, fn, t0, half, m_max):
+    def __init__(self, fn, t0, half, m_max, parity=None):
         self.fn, self.t0, self.half = fn, t0, half
-        times = t0 + np.arange(m_max + 1) * half
+        self.rows = None
+        ms = np.arange(m_max + 1) if parity is None else np.arange(parity, m_max + 1, 2)
+        if not ms.size:
+            return
+        times = t0 + ms * half
         try:
             values = np.asarray(fn(times), dtype=float)
             one = np.asarray(fn(times[-1]), dtype=float)
             # accept only a (m, k) answer whose rows are the scalar answers (not a transposed one)
             ok = values.ndim == 2 and values.shape == (times.size,) + one.shape and np.allclose(values[-1], one)
-            self.values = values if ok else None
         except Exception:  # noqa: BLE001 - a scalar-only callable: evaluated step by step
-            self.values = None
+            return
+        if ok:
+            self.rows = [None] * (m_max + 1)
+            for m, row in zip(ms.tolist(), values.tolist()):
+                self.rows[m] = row
 
     def __call__(self, t):
-        if self.values is not None:
+        """The value at t [s] as a list of floats."""
+        if self.rows is not None:
             m = (t - self.t0) / self.half
             i = int(round(m))
-            if abs(m - i) < 1e-6 and 0 <= i < len(self.values):
-                return self.values[i]
-        return np.asarray(self.fn(t), dtype=float)
+            if abs(m - i) < 1e-6 and 0 <= i < len(self.rows):
+                row = self.rows[i]
+                if row is not None:
+                    return row
+        return np.asarray(self.fn(t), dtype=float).tolist()
 
 
 @dataclass
@@ -216,6 +231,45 @@ def _callbacks():
     return _CALLBACKS[0]
 
 
+_UNPACKED = {}  # resolved FMU path -> (size, mtime_ns, unzipped folder, model description)
+
+
+def _remove_unpacked():
+    for entry in _UNPACKED.values():
+        shutil.rmtree(entry[2], ignore_errors=True)
+    _UNPACKED.clear()
+
+
+def _link_or_copy(src, dst):
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def _unpack(path):
+    """(a fresh folder with the FMU's files, its model description) for one instance.
+
+    Each FMU file is unzipped and its model description parsed once per process (again when the
+    file's size or modification time changes); every instance gets its own folder of hard links to
+    those files, which it removes on close. Unzipping and parsing cost about as much as 100
+    communication steps of a 1.4 s jump."""
+    key = str(Path(path).resolve())
+    st = os.stat(key)
+    entry = _UNPACKED.get(key)
+    if entry is None or entry[:2] != (st.st_size, st.st_mtime_ns):
+        if entry is not None:
+            shutil.rmtree(entry[2], ignore_errors=True)
+        if not _UNPACKED:
+            atexit.register(_remove_unpacked)
+        folder = extract(key)
+        entry = (st.st_size, st.st_mtime_ns, folder, read_model_description(folder))
+        _UNPACKED[key] = entry
+    dst = tempfile.mkdtemp(prefix="fmu_instance_")
+    shutil.copytree(entry[2], dst, copy_function=_link_or_copy, dirs_exist_ok=True)
+    return dst, entry[3]
+
+
 class Slave:
     """One FMU2Slave with its value references, fast real get/set and its log messages."""
 
@@ -225,8 +279,11 @@ class Slave:
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: no such FMU (run ./build.sh to build it)")
         self._own_dir = unzipdir is None
-        self.unzipdir = extract(str(self.path)) if unzipdir is None else str(unzipdir)
-        self.md = read_model_description(self.unzipdir)
+        if unzipdir is None:
+            self.unzipdir, self.md = _unpack(self.path)
+        else:
+            self.unzipdir = str(unzipdir)
+            self.md = read_model_description(self.unzipdir)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.types = {v.name: v.type for v in self.md.modelVariables}
         self.messages = []
@@ -324,6 +381,61 @@ class Slave:
                 out[i] = self.get([n])[0]
         return out
 
+    # --- the hot loop's calls: the FMI functions called directly on preallocated ctypes arrays ---
+    def _check(self, function, status):
+        """Raise FMUError for a status above fmi2Warning, as fmpy's wrappers do."""
+        if status > 1:
+            raise FMUError(self.name, function, status, self.time, list(self.messages))
+
+    def real_getter(self, names):
+        """A function () -> list of the named Real values [floats] (one fmi2GetReal)."""
+        vr, buf, n = self._buf(names)
+        f, c, check = self.fmu._functions["fmi2GetReal"], self.fmu.component, self._check
+
+        def get():
+            status = f(c, vr, n, buf)
+            if status:
+                check("fmi2GetReal", status)
+            return buf[:]
+        return get
+
+    def real_setter(self, names):
+        """A function (values) -> None setting the named Real variables (one fmi2SetReal)."""
+        vr, buf, n = self._buf(names)
+        f, c, check = self.fmu._functions["fmi2SetReal"], self.fmu.component, self._check
+
+        def set_(values):
+            buf[:] = values
+            status = f(c, vr, n, buf)
+            if status:
+                check("fmi2SetReal", status)
+        return set_
+
+    def boolean_getter(self, names):
+        """A function () -> list of the named Boolean values as floats 0.0 / 1.0 (one fmi2GetBoolean)."""
+        n = len(names)
+        vr = (ctypes.c_uint * n)(*[self.vr[x] for x in names])
+        buf = (ctypes.c_int * n)()
+        f, c, check = self.fmu._functions["fmi2GetBoolean"], self.fmu.component, self._check
+
+        def get():
+            status = f(c, vr, n, buf)
+            if status:
+                check("fmi2GetBoolean", status)
+            return [float(v) for v in buf]
+        return get
+
+    def stepper(self):
+        """A function (t, h) -> None: fmi2DoStep from t [s] over h [s]."""
+        f, c, check = self.fmu._functions["fmi2DoStep"], self.fmu.component, self._check
+
+        def step(t, h):
+            self.time = t
+            status = f(c, t, h, 1)
+            if status:
+                check("fmi2DoStep", status)
+        return step
+
     def do_step(self, t, h):
         self.time = t
         self.call("fmi2DoStep", lambda: self.fmu.doStep(t, h))
@@ -402,13 +514,19 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     # from the state afterwards (the same somersault_physics functions the FMU uses), which
     # spares the FMU computing them at every step.
     a_read = list(dict.fromkeys(list(STATE) + ["ankle_x", "ankle_y", "ankle_vx", "ankle_vy"] + a_out))
+    n_y = len(a_read)
     idx = {n: i for i, n in enumerate(a_read)}
     rate_idx = [idx[RATE_OF[n]] if RATE_OF.get(n) in idx else None for n in a_out]
     sig_idx = [idx[n] for n in a_out]
     iy = a_out.index("ankle_y")
-    # torques and the feedback reference at every possible evaluation time, in one call each
+    i_ay, i_avy = idx["ankle_y"], idx["ankle_vy"]
+    n_b = len(b_out)
+    midpoint = coupling.scheme == "midpoint"
+    # Torques and the feedback reference at every time a step can ask for, in one call each: with
+    # equal steps and no iteration only the midpoints (midpoint) or the step starts (zoh).
     m_max = int(math.floor((t1 - t0) / (0.5 * h_fine) + 1e-9))
-    torque_at = _Prefetched(torque, t0, 0.5 * h_fine, m_max)
+    parity = (1 if midpoint else 0) if (k == 1 and not coupling.iterative) else None
+    torque_at = _Prefetched(torque, t0, 0.5 * h_fine, m_max, parity)
     ref_at = None
     if feedback is not None:
         def ref_fn(ts):
@@ -420,93 +538,224 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
                 acc = feedback.reference_acc(ts) if feedback.reference_acc is not None else np.zeros(9)
                 return np.concatenate([q_r, qd_r, acc])
             return tab if np.ndim(ts) else tab[0]
-        ref_at = _Prefetched(ref_fn, t0, 0.5 * h_fine, m_max)
-    rows = []
+        ref_at = _Prefetched(ref_fn, t0, 0.5 * h_fine, m_max, parity)
+        fb_pairs, fb_numpy = _feedback_on_floats(feedback)
+    # the athlete's q'' over the last step predicts the feedback's q, q' without reference q''
+    acc_from_slope = midpoint and feedback is not None and feedback.reference_acc is None
+    # the output slopes a step needs: of the coupled signals without a rate output, and of q'
+    slope_idx = sorted({i for i, ri in zip(sig_idx, rate_idx) if ri is None}
+                       | (set(range(9, 18)) if acc_from_slope else set()))
+    # the coupled signals' rates, picked from [outputs, slopes] in one go
+    pick_sig = _picker(sig_idx)
+    pick_rate = _picker([ri if ri is not None else n_y + i for i, ri in zip(sig_idx, rate_idx)])
+    rows = []  # the result rows one after the other: time, athlete outputs, held inputs, flags
+    row = rows.extend
     wall0 = _time.perf_counter()
     stats = {"steps": 0, "iterations": 0, "max_iterations": 0, "unconverged_steps": 0}
     athlete = Slave(system.athlete_fmu, "Athlete")
     bed = Slave(system.bed_fmu, "Bed")
     failure = None
     good = None  # (time, athlete outputs) of the last good communication point
-    midpoint = coupling.scheme == "midpoint"
     try:
         for s in (athlete, bed):
             s.instantiate(t0)
         athlete.initialize(system.athlete_parameters, t0, t1)
         bed.initialize(system.bed_parameters, t0, t1)
-        y = athlete.get(a_read)
+        # The loop calls the FMI functions directly on preallocated ctypes arrays (statuses checked
+        # by the Slave): fmpy's per-call wrappers and array conversions cost as much as the bed.
+        get_y = athlete.real_getter(a_read)
+        set_a = athlete.real_setter(TAU + tuple(a_in_bed))
+        step_a = athlete.stepper()
+        set_b = bed.real_setter(b_in)
+        step_b = bed.stepper()
+        flag_names = ("in_contact", "deflection")
+        real_flags = [n for n in flag_names if bed.types.get(n) == "Real"]
+        get_b = bed.real_getter(b_out + real_flags)  # the reaction and the Real flags in one call
+        bool_flags = [n for n in flag_names if bed.types.get(n) == "Boolean"]
+        get_bools = bed.boolean_getter(bool_flags) if bool_flags else list
+        # where each flag comes from: ("r", index in the bed read), ("b", index in the Boolean
+        # read), ("i", name) an Integer read on its own, ("z", None) not in the FMU: 0
+        flag_src = [("r", n_b + real_flags.index(n)) if n in real_flags else ("b", bool_flags.index(n))
+                    if n in bool_flags else ("i", n) if n in bed.vr else ("z", None) for n in flag_names]
+        # Out of contact (bed ankle_y >= surface_y) the bed's outputs are zero and its doStep only
+        # forgets the touchdown point (DESIGN.md, bed law): while both the inputs the bed holds and
+        # the ones this step would set are out of contact, setting and reading the bed changes
+        # nothing, so the step skips both (the doStep, which advances the bed's time, still runs).
+        skip_ok = "ankle_y" in b_in and b_in.index("ankle_y") == iy and not coupling.iterative
+        bed_ay = -math.inf  # the bed's ankle_y input as last set (unknown at the start)
+        out_of_contact = [0.0] * n_b, [0.0, 0.0]
+        y = get_y()
         good = (t0, y)
-        slope = np.zeros_like(y)  # d/dt of every athlete output, from the last two points
+        slope = [0.0] * n_y  # d/dt of the athlete outputs in slope_idx, from the last two points
+        zeros6 = [0.0] * 6
         tick = 0
         last_report = -math.inf
+        near_dt = 2 * coupling.step
+        clear_y = surface_y + 0.01
+        steps = 0
+        iterative = coupling.iterative
         while tick < n_ticks:
             t = t0 + tick * h_fine
-            near = y[idx["ankle_y"]] + min(y[idx["ankle_vy"]], 0.0) * 2 * coupling.step < surface_y + 0.01
+            near = y[i_ay] + min(y[i_avy], 0.0) * near_dt < clear_y
             dt_ticks = min(1 if (k > 1 and near) else k, n_ticks - tick)
             h = dt_ticks * h_fine if tick + dt_ticks < n_ticks else t1 - t  # the last step ends at t1
             bed.time = athlete.time = t
-            y_sig = y[sig_idx]
+            y_sig = pick_sig(y)
+            ref = None
             if midpoint:
                 # outputs at t + s: positions with their rate outputs, the rest with the last slope
-                d_sig = np.array([y[ri] if ri is not None else slope[i] for i, ri in zip(sig_idx, rate_idx)])
-                t_fb = t + 0.5 * h
-                # feedback at the midpoint: q' predicted with the reference's q'' (not with the last
-                # slope of q', which feeds the feedback's own torque change back and destabilises
-                # stiff gains); q from q' and that q''
-                ref = ref_at(t_fb) if ref_at is not None else None
-                if ref is not None and feedback.reference_acc is not None:
-                    acc = ref[18:]
-                else:
-                    acc = slope[9:18]  # no reference q'': the athlete's last q'' (see Feedback)
-                q_fb = y[:9] + 0.5 * h * y[9:18] + 0.125 * h * h * acc
-                qd_fb = y[9:18] + 0.5 * h * acc
-                reaction = _held_reaction(bed, b_in, b_out, lambda s_: y_sig + s_ * d_sig, h, iy, surface_y)
+                d_sig = pick_rate(y + slope)
+                if ref_at is not None:
+                    # feedback at the midpoint: q' predicted with the reference's q'' (not with the
+                    # last slope of q', which feeds the feedback's own torque change back and
+                    # destabilises stiff gains); q from q' and that q''; dq = q_ref - q (9,)
+                    ref = ref_at(t + 0.5 * h)
+                    acc = slope[9:18] if acc_from_slope else ref[18:27]
+                    hh, hq = 0.5 * h, 0.125 * h * h
+                    qd = y[9:18]
+                    dq = [r - (a + hh * b + hq * c) for r, a, b, c in zip(ref, y, qd, acc)]
+                    dqd = [r - (b + hh * c) for r, b, c in zip(ref[9:18], qd, acc)]
+                # the bed read at the midpoint of the part of the step in contact, times that part's
+                # fraction (a touchdown or lift-off inside the step: the right impulse to O(h^2))
+                a0, a1 = y_sig[iy] + 0.0 * d_sig[iy], y_sig[iy] + h * d_sig[iy]
+                c0, c1 = a0 < surface_y, a1 < surface_y
+                s_mid, frac = 0.5 * h, 1.0
+                if c0 != c1:
+                    s_x = h * (surface_y - a0) / (a1 - a0)  # crossing, linear in the step
+                    s_mid, frac = (0.5 * s_x, s_x / h) if c0 else (0.5 * (s_x + h), (h - s_x) / h)
+                b_set = [v + s_mid * d for v, d in zip(y_sig, d_sig)]
             else:
-                t_fb, q_fb, qd_fb = t, y[:9], y[9:18]
-                ref = ref_at(t_fb) if ref_at is not None else None
-                bed.set(b_in, y_sig)
-                reaction = bed.get(b_out)
+                if ref_at is not None:
+                    ref = ref_at(t)
+                    dq = [r - a for r, a in zip(ref[:9], y)]
+                    dqd = [r - b for r, b in zip(ref[9:18], y[9:18])]
+                b_set, frac = y_sig, None
+            if skip_ok and b_set[iy] >= surface_y and bed_ay >= surface_y and math.isfinite(sum(b_set)):
+                reaction, flags = out_of_contact
+            else:
+                set_b(b_set)
+                bed_ay = b_set[iy]
+                b_vals = get_b()
+                reaction = b_vals[:n_b] if frac is None else [frac * v for v in b_vals[:n_b]]
+                bools = get_bools()
+                flags = [b_vals[p] if s == "r" else bools[p] if s == "b" else bed.get_flags([p])[0] if s == "i"
+                         else 0.0 for s, p in flag_src]
             tau_ff = torque_at(t + 0.5 * h if midpoint else t)
-            tau_fb = feedback.torque_from(ref[:9], ref[9:18], q_fb, qd_fb) if ref is not None else np.zeros(6)
-            flags = bed.get_flags(["in_contact", "deflection"])
-            clear = (feedback is None and y_sig[iy] > surface_y + 0.01
-                     and y_sig[iy] + min(y[idx["ankle_vy"]], 0.0) * h > surface_y + 0.01)
-            if coupling.iterative and not clear:  # in flight without feedback nothing is coupled
-                reaction, tau_fb, iters = _iterate(athlete, bed, t, h, y, reaction, tau_ff, tau_fb, ref_at, feedback,
+            if ref is not None:
+                if fb_pairs is not None:  # kp (dq_distal - dq_proximal) + kd (...): dq @ BT (see _feedback_on_floats)
+                    tau_fb = [p * (dq[a] - dq[b]) + d * (dqd[a] - dqd[b]) for p, d, a, b in fb_pairs]
+                else:
+                    tau_fb = fb_numpy(ref, dq, dqd)
+                tau = [a + b for a, b in zip(tau_ff, tau_fb)]
+            else:
+                tau_fb, tau = zeros6, [a + 0.0 for a in tau_ff]
+            # in flight without feedback nothing is coupled: nothing to iterate
+            if iterative and not (feedback is None and y_sig[iy] > clear_y
+                                  and y_sig[iy] + min(y[i_avy], 0.0) * h > clear_y):
+                reaction, tau_fb, iters = _iterate(athlete, bed, t, h, np.array(y), np.array(reaction),
+                                                   np.array(tau_ff), np.array(tau_fb), _as_array(ref_at), feedback,
                                                    a_read, sig_idx, b_in, b_out, a_in_bed, iy, surface_y, coupling)
+                reaction, tau_fb = np.asarray(reaction).tolist(), np.asarray(tau_fb).tolist()
+                tau = [a + b for a, b in zip(tau_ff, tau_fb)]
                 stats["iterations"] += iters
                 stats["max_iterations"] = max(stats["max_iterations"], iters)
                 stats["unconverged_steps"] += iters > coupling.max_iter
-                bed.set(b_in, y_sig)  # the bed's own step (touchdown point) sees the step's start
+                set_b(y_sig)  # the bed's own step (touchdown point) sees the step's start
+                bed_ay = y_sig[iy]
             else:
-                athlete.set(TAU + tuple(a_in_bed), np.concatenate([tau_ff + tau_fb, reaction]))
-                athlete.do_step(t, h)
-            bed.do_step(t, h)
-            last_held = (tau_ff, tau_fb, reaction, b_out, flags)
-            rows.append(_row(t, y, a_read, *last_held))
+                set_a(tau + reaction)
+                step_a(t, h)
+            step_b(t, h)
+            last_held = tau + tau_fb + reaction + flags
+            row([t])
+            row(y)
+            row(last_held)
             tick += dt_ticks
             athlete.time = bed.time = t0 + tick * h_fine if tick < n_ticks else t1
-            y_new = athlete.get(a_read)
-            slope = (y_new - y) / h
+            y_new = get_y()
+            for i in slope_idx:
+                slope[i] = (y_new[i] - y[i]) / h
             y = y_new
             good = (athlete.time, y)
-            stats["steps"] += 1
+            steps += 1
+            stats["steps"] = steps
             if progress is not None and t - last_report >= 0.1:
                 progress(t)
                 last_report = t
-        rows.append(_row(t1, y, a_read, *last_held))
+        row([t1])
+        row(y)
+        row(last_held)
     except FMUError as exc:
         failure = str(exc)
         if good is not None:  # the last good state, at the start of the failed step (inputs unknown)
-            rows.append(_row(good[0], good[1], a_read, np.full(6, np.nan), np.full(6, np.nan),
-                             np.full(len(b_out), np.nan), b_out, np.full(2, np.nan)))
+            row([good[0]])
+            row(good[1])
+            row([math.nan] * (6 + 6 + n_b + 2))
     finally:
         athlete.close()
         bed.close()
-    data = np.array(rows, dtype=RESULT_DTYPE) if rows else np.zeros(0, dtype=RESULT_DTYPE)
+    data = _table(rows, a_read, b_out)
     _derived(data, system.athlete_parameters)
     stats["wall_time"] = _time.perf_counter() - wall0
     return Result(data=data, partial=failure is not None, failure=failure, stats=stats)
+
+
+def _table(rows, a_read, b_out):
+    """The result structured array from the rows one after the other in a flat list: [time, athlete
+    outputs (a_read), tau (6), fb (6), reaction (b_out), in_contact, deflection]; result columns
+    not among them are NaN."""
+    width = 1 + len(a_read) + 6 + 6 + len(b_out) + 2
+    data = np.full(len(rows) // width, np.nan, dtype=RESULT_DTYPE)
+    if not rows:
+        return data
+    table = np.fromiter(rows, dtype=float, count=len(rows)).reshape(-1, width)
+    col = {}  # later sources win, as names repeat: outputs, then the inputs, then the flags
+    for i, name in enumerate(list(a_read) + list(TAU) + list(FB) + list(b_out) + ["in_contact", "deflection"]):
+        col[name] = i + 1
+    col["time"] = 0
+    for name in FIELDS:
+        if name in col:
+            data[name] = table[:, col[name]]
+    return data
+
+
+def _feedback_on_floats(feedback):
+    """The feedback torques from dq = q_ref - q, dq' = q_ref' - q' (9,) on floats: (pairs, numpy).
+
+    tau_fb = kp (dq @ BT) + kd (dq' @ BT) (Feedback.torque_from). Every column of BT has one +1 and
+    one -1 (a relative angle is distal minus proximal), so dq @ BT is one subtraction per joint, the
+    same float as numpy's product (the other terms are exact zeros, the +-1 products exact): pairs
+    is [(kp_j, kd_j, distal index, proximal index)] for tau_j = kp_j (dq[a] - dq[b]) + kd_j (...),
+    or None for any other BT; numpy(ref, dq, dqd) -> list (6,) is torque_from on the differences."""
+    kp = np.broadcast_to(np.asarray(feedback.kp, dtype=float), (6,)).tolist()
+    kd = np.broadcast_to(np.asarray(feedback.kd, dtype=float), (6,)).tolist()
+
+    def numpy_path(ref, dq, dqd):
+        return np.asarray(feedback.torque_from(np.asarray(dq), np.asarray(dqd), 0.0, 0.0), dtype=float).tolist()
+
+    pairs = []
+    for j in range(BT.shape[1]):
+        col = BT[:, j]
+        plus, minus = np.flatnonzero(col == 1.0), np.flatnonzero(col == -1.0)
+        if len(plus) != 1 or len(minus) != 1 or np.count_nonzero(col) != 2:
+            return None, numpy_path
+        pairs.append((kp[j], kd[j], int(plus[0]), int(minus[0])))
+    if type(feedback).torque_from is not Feedback.torque_from or BT.shape != (9, 6):
+        return None, numpy_path
+    return pairs, numpy_path
+
+
+def _picker(indices):
+    """seq -> tuple of seq[i] for i in indices (operator.itemgetter, a tuple even for one index)."""
+    if len(indices) == 1:
+        i = indices[0]
+        return lambda seq: (seq[i],)
+    return operator.itemgetter(*indices)
+
+
+def _as_array(list_at):
+    """A prefetched function returning lists, as one returning arrays (for _iterate)."""
+    return None if list_at is None else (lambda t: np.asarray(list_at(t), dtype=float))
 
 
 def _held_reaction(bed, b_in, b_out, signals_at, h, iy, surface_y):
