@@ -178,6 +178,26 @@ class _Prefetched:
             for m, row in zip(ms.tolist(), values.tolist()):
                 self.rows[m] = row
 
+    def by_tick(self, n_ticks, h_fine, k, midpoint):
+        """[the value __call__ finds in the table for step number tick, or None] (n_ticks + 1,) for
+        the steps of one tick h_fine (k == 1) but the last, at their midpoints or starts; None else."""
+        out = [None] * (n_ticks + 1)
+        if self.rows is None or k != 1 or n_ticks < 2:
+            return out
+        ticks = np.arange(n_ticks - 1, dtype=float)
+        t = self.t0 + ticks * h_fine
+        if midpoint:
+            t = t + 0.5 * h_fine
+        # the same float operations as __call__, element by element
+        m = (t - self.t0) / self.half
+        i = np.round(m)
+        ok = (np.abs(m - i) < 1e-6) & (i >= 0) & (i < len(self.rows))
+        rows = self.rows
+        for tick, (good, j) in enumerate(zip(ok.tolist(), i.astype(int).tolist())):
+            if good:
+                out[tick] = rows[j]
+        return out
+
     def __call__(self, t):
         """The value at t [s] as a list of floats."""
         if self.rows is not None:
@@ -540,6 +560,9 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
             return tab if np.ndim(ts) else tab[0]
         ref_at = _Prefetched(ref_fn, t0, 0.5 * h_fine, m_max, parity)
         fb_pairs, fb_numpy = _feedback_on_floats(feedback)
+    # the prefetched values of the equal steps by tick (None: look up / evaluate at the time)
+    torque_tick = torque_at.by_tick(n_ticks, h_fine, k, midpoint)
+    ref_tick = ref_at.by_tick(n_ticks, h_fine, k, midpoint) if ref_at is not None else None
     # the athlete's q'' over the last step predicts the feedback's q, q' without reference q''
     acc_from_slope = midpoint and feedback is not None and feedback.reference_acc is None
     # the output slopes a step needs: of the coupled signals without a rate output, and of q'
@@ -552,6 +575,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     row = rows.extend
     wall0 = _time.perf_counter()
     stats = {"steps": 0, "iterations": 0, "max_iterations": 0, "unconverged_steps": 0}
+    steps = 0
     athlete = Slave(system.athlete_fmu, "Athlete")
     bed = Slave(system.bed_fmu, "Bed")
     failure = None
@@ -592,12 +616,14 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
         last_report = -math.inf
         near_dt = 2 * coupling.step
         clear_y = surface_y + 0.01
-        steps = 0
         iterative = coupling.iterative
         while tick < n_ticks:
             t = t0 + tick * h_fine
-            near = y[i_ay] + min(y[i_avy], 0.0) * near_dt < clear_y
-            dt_ticks = min(1 if (k > 1 and near) else k, n_ticks - tick)
+            if k > 1:
+                near = y[i_ay] + min(y[i_avy], 0.0) * near_dt < clear_y
+                dt_ticks = min(1 if near else k, n_ticks - tick)
+            else:
+                dt_ticks = 1
             h = dt_ticks * h_fine if tick + dt_ticks < n_ticks else t1 - t  # the last step ends at t1
             bed.time = athlete.time = t
             y_sig = pick_sig(y)
@@ -609,7 +635,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
                     # feedback at the midpoint: q' predicted with the reference's q'' (not with the
                     # last slope of q', which feeds the feedback's own torque change back and
                     # destabilises stiff gains); q from q' and that q''; dq = q_ref - q (9,)
-                    ref = ref_at(t + 0.5 * h)
+                    ref = ref_tick[tick] or ref_at(t + 0.5 * h)
                     acc = slope[9:18] if acc_from_slope else ref[18:27]
                     hh, hq = 0.5 * h, 0.125 * h * h
                     qd = y[9:18]
@@ -623,16 +649,21 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
                 if c0 != c1:
                     s_x = h * (surface_y - a0) / (a1 - a0)  # crossing, linear in the step
                     s_mid, frac = (0.5 * s_x, s_x / h) if c0 else (0.5 * (s_x + h), (h - s_x) / h)
-                b_set = [v + s_mid * d for v, d in zip(y_sig, d_sig)]
+                b_ay = y_sig[iy] + s_mid * d_sig[iy]
+                b_set = None  # [v + s_mid d] computed below unless the bed is skipped
             else:
                 if ref_at is not None:
-                    ref = ref_at(t)
+                    ref = ref_tick[tick] or ref_at(t)
                     dq = [r - a for r, a in zip(ref[:9], y)]
                     dqd = [r - b for r, b in zip(ref[9:18], y[9:18])]
                 b_set, frac = y_sig, None
-            if skip_ok and b_set[iy] >= surface_y and bed_ay >= surface_y and math.isfinite(sum(b_set)):
+                b_ay = y_sig[iy]
+            if (skip_ok and b_ay >= surface_y and bed_ay >= surface_y
+                    and math.isfinite(sum(y_sig) + (sum(d_sig) if midpoint else 0.0))):
                 reaction, flags = out_of_contact
             else:
+                if b_set is None:
+                    b_set = [v + s_mid * d for v, d in zip(y_sig, d_sig)]
                 set_b(b_set)
                 bed_ay = b_set[iy]
                 b_vals = get_b()
@@ -640,7 +671,7 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
                 bools = get_bools()
                 flags = [b_vals[p] if s == "r" else bools[p] if s == "b" else bed.get_flags([p])[0] if s == "i"
                          else 0.0 for s, p in flag_src]
-            tau_ff = torque_at(t + 0.5 * h if midpoint else t)
+            tau_ff = torque_tick[tick] or torque_at(t + 0.5 * h if midpoint else t)
             if ref is not None:
                 if fb_pairs is not None:  # kp (dq_distal - dq_proximal) + kd (...): dq @ BT (see _feedback_on_floats)
                     tau_fb = [p * (dq[a] - dq[b]) + d * (dqd[a] - dqd[b]) for p, d, a, b in fb_pairs]
@@ -666,27 +697,31 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
                 set_a(tau + reaction)
                 step_a(t, h)
             step_b(t, h)
-            last_held = tau + tau_fb + reaction + flags
             row([t])
             row(y)
-            row(last_held)
+            row(tau)
+            row(tau_fb)
+            row(reaction)
+            row(flags)
             tick += dt_ticks
-            athlete.time = bed.time = t0 + tick * h_fine if tick < n_ticks else t1
+            t_next = athlete.time = bed.time = t0 + tick * h_fine if tick < n_ticks else t1
             y_new = get_y()
             for i in slope_idx:
                 slope[i] = (y_new[i] - y[i]) / h
             y = y_new
-            good = (athlete.time, y)
+            good = (t_next, y)
             steps += 1
-            stats["steps"] = steps
             if progress is not None and t - last_report >= 0.1:
                 progress(t)
                 last_report = t
         row([t1])
         row(y)
-        row(last_held)
+        for held in (tau, tau_fb, reaction, flags):  # the last step's inputs, repeated
+            row(held)
+        stats["steps"] = steps
     except FMUError as exc:
         failure = str(exc)
+        stats["steps"] = steps
         if good is not None:  # the last good state, at the start of the failed step (inputs unknown)
             row([good[0]])
             row(good[1])
