@@ -4,7 +4,8 @@ Rows: the torque-mapping grid's effect, open-loop flight and support, the smalle
 gains, the closed-loop jump, the coupling error (co-simulation vs the monolithic solve_ivp) at the
 default step and against the communication step (plain "midpoint", first-order "zoh" and
 iterative) with the observed order, and the speed of the co-simulation against real time and
-against the monolithic run of the same jump. `python -m harness bench --only master`.
+against the monolithic run of the same jump, with the floor the FMUs alone set (the same steps,
+the minimum FMI calls, no master logic) and the master's own cost per step. `python -m harness bench --only master`.
 """
 
 import math
@@ -177,6 +178,46 @@ def step_rows(case, omega, quick):
     return rows
 
 
+def fmu_floor(system, result, read_bed_always=False, repeats=2):
+    """Wall time [s] of the FMUs alone over a co-simulation's steps, best of `repeats`: load,
+    instantiate, initialise, then per step getReal of the athlete outputs the master reads, the
+    bed's setReal/getReal/getBoolean (on the steps in contact, as the master skips the bed out of
+    contact, or on every step), setReal of the inputs the master held (from `result`) and both
+    doSteps, then terminate and free. No coupling arithmetic: what the FMUs cost a master."""
+    d = result.data
+    t = d["time"].tolist()
+    held = np.stack([d[n] for n in master.TAU + master.BED_OUT], -1)[:-1].tolist()
+    contact = ((d["in_contact"] > 0) | (d["deflection"] > 0))[:-1].tolist()
+    outs = master.STATE + ("ankle_x", "ankle_y", "ankle_vx", "ankle_vy")
+    sig = [outs.index(n) for n in ("ankle_x", "ankle_y", "ankle_vx", "ankle_vy", "phi_foot", "w_foot")]
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        ath, bed = master.Slave(system.athlete_fmu, "Athlete"), master.Slave(system.bed_fmu, "Bed")
+        try:
+            for s, params in ((ath, system.athlete_parameters), (bed, system.bed_parameters)):
+                s.instantiate(t[0])
+                s.initialize(params, t[0], t[-1])
+            get_y, set_a, step_a = ath.real_getter(outs), ath.real_setter(master.TAU + master.BED_OUT), ath.stepper()
+            set_b = bed.real_setter(("ankle_x", "ankle_y", "ankle_vx", "ankle_vy", "phi_foot", "w_foot"))
+            get_b, get_c, step_b = bed.real_getter(master.BED_OUT + ("deflection",)), bed.boolean_getter(["in_contact"]), bed.stepper()
+            for i, (u, c) in enumerate(zip(held, contact)):
+                y = get_y()
+                if c or read_bed_always:
+                    set_b([y[j] for j in sig])
+                    get_b()
+                    get_c()
+                set_a(u)
+                step_a(t[i], t[i + 1] - t[i])
+                step_b(t[i], t[i + 1] - t[i])
+            get_y()
+        finally:
+            ath.close()
+            bed.close()
+        walls.append(time.perf_counter() - t0)
+    return min(walls)
+
+
 def speed_rows(case, omega):
     rows = []
     ph = case.phases
@@ -195,6 +236,13 @@ def speed_rows(case, omega):
                      f"{res.stats['steps']} steps, two pythonfmu FMUs, closed loop; best of 2"))
     rows.append(_row("co-simulation speed vs real time", span / wall, "x", ">= 10", span / wall >= 10.0,
                      "pythonfmu Athlete.fmu and Bed.fmu"))
+    system = case.system.with_start(x0)
+    floor, floor_all = fmu_floor(system, res), fmu_floor(system, res, read_bed_always=True)
+    n = res.stats["steps"]
+    rows.append(_row("the pythonfmu FMUs alone over the same steps (no master logic): wall time", floor, "s", "", None,
+                     f"{span / floor:.3g}x real time, {1e6 * floor / n:.0f} us/step, set-up included; the bed read "
+                     f"in contact only (as the master does); read on every step: {floor_all:.3f} s, "
+                     f"{span / floor_all:.3g}x. The master's own cost: {1e6 * (wall - floor) / n:.0f} us/step"))
     from .paths import BUILD
     native = (BUILD / "native" / "Athlete.fmu", BUILD / "native" / "Bed.fmu")
     if all(f.is_file() for f in native):
@@ -209,6 +257,10 @@ def speed_rows(case, omega):
         rows.append(_row("co-simulation speed vs real time, native C FMUs (build/native)", span / wall_n, "x", ">= 10",
                          span / wall_n >= 10.0, f"{wall_n:.3f} s wall, best of 3; same master; differs from the "
                          f"pythonfmu run by {hip * 1e3:.2g} mm, {ang * DEG:.2g} deg"))
+        floor_n = fmu_floor(s.with_start(x0), res_n, repeats=3)
+        rows.append(_row("master overhead per step with the native C FMUs", 1e6 * (wall_n - floor_n) / res_n.stats["steps"],
+                         "us", "", None, f"native co-simulation {wall_n:.3f} s minus the native FMUs alone over the "
+                         f"same steps {floor_n:.3f} s ({span / floor_n:.3g}x real time), per step"))
     coef = _coef()
     mono = monolithic.simulate(case.p, coef, x0, a, b, torque=case.torque, feedback=fb, times=res.data["time"])
     wall_m = mono.stats["integration_time"]
