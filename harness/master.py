@@ -24,10 +24,17 @@ Where the held inputs are evaluated (Coupling.scheme):
     midpoint coupling); steps in free flight without feedback have nothing to iterate.
 A finer step in contact (Coupling.contact_step) divides h; the grid is then t0 + k h_contact, and
 the last step is shortened to end at t1. Torques and the feedback reference are evaluated once,
-vectorised, at every possible step midpoint before the loop (when the callables take arrays).
+vectorised, at the step times a run asks for before the loop (when the callables take arrays).
+Out of contact (the bed's ankle_y input, as held and as it would be set, >= surface_y) the bed's
+outputs are zero and its doStep only forgets the touchdown point (DESIGN.md), so the step neither
+sets nor reads the bed (its doStep still runs); the result is the same but for the sign of a zero
+reaction component. Speed: the loop computes on lists of floats (the same operations in the same
+order as array code would, so the same results) and calls the FMI functions directly on
+preallocated ctypes arrays (Slave.real_getter etc.); each FMU file is unzipped once per process.
 Every FMU is terminated and freed on every path. An FMI call that fails (fmpy's FMICallException,
-wrapped in FMUError with the FMU's logged messages) stops the run: the result so far is returned
-with `partial=True` and the failure message. Results are numpy structured arrays, `time` first.
+or a status above fmi2Warning from a direct call, wrapped in FMUError with the FMU's logged
+messages) stops the run: the result so far is returned with `partial=True` and the failure
+message. Results are numpy structured arrays, `time` first.
 """
 
 import atexit
