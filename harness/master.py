@@ -44,6 +44,7 @@ import operator
 import os
 import shutil
 import tempfile
+import threading
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -259,6 +260,7 @@ def _callbacks():
 
 
 _UNPACKED = {}  # resolved FMU path -> (size, mtime_ns, unzipped folder, model description)
+_UNPACK_LOCK = threading.Lock()
 
 
 def _remove_unpacked():
@@ -282,18 +284,23 @@ def _unpack(path):
     those files, which it removes on close. Unzipping and parsing cost about as much as 100
     communication steps of a 1.4 s jump."""
     key = str(Path(path).resolve())
-    st = os.stat(key)
-    entry = _UNPACKED.get(key)
-    if entry is None or entry[:2] != (st.st_size, st.st_mtime_ns):
-        if entry is not None:
-            shutil.rmtree(entry[2], ignore_errors=True)
-        if not _UNPACKED:
-            atexit.register(_remove_unpacked)
-        folder = extract(key)
-        entry = (st.st_size, st.st_mtime_ns, folder, read_model_description(folder))
-        _UNPACKED[key] = entry
-    dst = tempfile.mkdtemp(prefix="fmu_instance_")
-    shutil.copytree(entry[2], dst, copy_function=_link_or_copy, dirs_exist_ok=True)
+    with _UNPACK_LOCK:
+        st = os.stat(key)
+        entry = _UNPACKED.get(key)
+        if entry is None or entry[:2] != (st.st_size, st.st_mtime_ns) or not os.path.isdir(entry[2]):
+            if entry is not None:
+                shutil.rmtree(entry[2], ignore_errors=True)
+            if not _UNPACKED:
+                atexit.register(_remove_unpacked)
+            folder = extract(key)
+            entry = (st.st_size, st.st_mtime_ns, folder, read_model_description(folder))
+            _UNPACKED[key] = entry
+        dst = tempfile.mkdtemp(prefix="fmu_instance_")
+        try:
+            shutil.copytree(entry[2], dst, copy_function=_link_or_copy, dirs_exist_ok=True)
+        except BaseException:
+            shutil.rmtree(dst, ignore_errors=True)
+            raise
     return dst, entry[3]
 
 
@@ -583,11 +590,12 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
     wall0 = _time.perf_counter()
     stats = {"steps": 0, "iterations": 0, "max_iterations": 0, "unconverged_steps": 0}
     steps = 0
-    athlete = Slave(system.athlete_fmu, "Athlete")
-    bed = Slave(system.bed_fmu, "Bed")
+    athlete = bed = None
     failure = None
     good = None  # (time, athlete outputs) of the last good communication point
     try:
+        athlete = Slave(system.athlete_fmu, "Athlete")
+        bed = Slave(system.bed_fmu, "Bed")  # a missing bed file: the athlete's folder is removed below
         for s in (athlete, bed):
             s.instantiate(t0)
         athlete.initialize(system.athlete_parameters, t0, t1)
@@ -734,8 +742,9 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
             row(good[1])
             row([math.nan] * (6 + 6 + n_b + 2))
     finally:
-        athlete.close()
-        bed.close()
+        for s in (athlete, bed):
+            if s is not None:
+                s.close()
     data = _table(rows, a_read, b_out)
     _derived(data, system.athlete_parameters)
     stats["wall_time"] = _time.perf_counter() - wall0
