@@ -444,9 +444,17 @@ def accelerations(p, q, qd, tau=None, reaction=None):
 
 
 def kinetic_energy(p, q, qd):
-    """T = 1/2 q'^T M q' [J], shape (...)."""
-    qd = _state("qd", qd)
-    return 0.5 * np.einsum("...i,...ij,...j->...", qd, mass_matrix(p, q), qd)
+    """T = 1/2 q'^T M q' [J], shape (...).
+
+    Expanded without building M: with a = cos(phi) w, b = sin(phi) w,
+    T = m |v_H|^2 / 2 + v_H . (mu.a, mu.b) + (a^T K a + b^T K b) / 2.
+    """
+    q, qd = _state("q", q), _state("qd", qd)
+    phi, w, vh = q[..., 2:], qd[..., 2:], qd[..., :2]
+    a, b = np.cos(phi) * w, np.sin(phi) * w
+    return (0.5 * p.total_mass * (vh[..., 0] ** 2 + vh[..., 1] ** 2)
+            + vh[..., 0] * (a @ p.mu) + vh[..., 1] * (b @ p.mu)
+            + 0.5 * (np.sum(a * (a @ p.K), -1) + np.sum(b * (b @ p.K), -1)))
 
 
 def potential_energy(p, q):
@@ -467,18 +475,13 @@ def linear_momentum(p, q, qd):
 def angular_momentum(p, q, qd):
     """Angular momentum about the centre of mass, counter-clockwise positive [kg m^2/s], shape (...).
 
-    H_C = sum_i [m_i (C_i - C) x (v_i - v_C) + J_i w_i] = sum_i m_i C_i x v_i + sum J_i w_i - m C x v_C.
+    H_C = sum_i [m_i (C_i - C) x (v_i - v_C) + J_i w_i]. With C_i = H + sum_j L_ij e_j the hip
+    terms cancel and e_j x n_k = cos(phi_j - phi_k), so H_C = sum_jk Kr_jk cos(phi_j - phi_k) w_k
+    = c^T Kr (c w) + s^T Kr (s w), Kr = K - mu mu^T / m (the matrix of the reduced mass matrix).
+    tests/test_physics_model.py checks it against the segment-by-segment definition.
     """
     q, qd = _state("q", q), _state("qd", qd)
     phi, w = q[..., 2:], qd[..., 2:]
-    e = np.stack([np.sin(phi), -np.cos(phi)], -1)          # (..., 7, 2)
-    n = np.stack([np.cos(phi), np.sin(phi)], -1)
-    H, Hd = q[..., None, :2], qd[..., None, :2]
-    rc = H + np.einsum("ij,...jk->...ik", p.L, e)          # (..., 7, 2) segment centres
-    vc = Hd + np.einsum("ij,...jk->...ik", p.L, n * w[..., None])
-    C = np.einsum("i,...ik->...k", p.m, rc) / p.total_mass
-    vC = np.einsum("i,...ik->...k", p.m, vc) / p.total_mass
-    rel, vrel = rc - C[..., None, :], vc - vC[..., None, :]
-    cross = rel[..., 0] * vrel[..., 1] - rel[..., 1] * vrel[..., 0]
-    return np.sum(p.m * cross, -1) + np.sum(p.J * w, -1)
+    c, s = np.cos(phi), np.sin(phi)
+    return np.sum(c * ((c * w) @ p._Kr), -1) + np.sum(s * ((s * w) @ p._Kr), -1)
 
