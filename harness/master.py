@@ -90,7 +90,9 @@ class Coupling:
     step : communication step h [s]; contact_step : smaller step used while the ankle is in or near
     contact [s] (must divide h), None for h everywhere; scheme : "midpoint" or "zoh" (module
     docstring); iterative : repeat each step with rollback until the held bed reaction agrees to
-    tol [N, N m], at most max_iter times.
+    tol [N, N m], at most max_iter times; skip_idle_bed : while the ankle is above the bed, neither
+    set nor read the bed and make up its doSteps in one when it is next used (the same results:
+    the bed's outputs are zero there; False only to check that).
     """
 
     step: float = 1e-3
@@ -99,6 +101,7 @@ class Coupling:
     iterative: bool = False
     tol: float = 1e-3
     max_iter: int = 20
+    skip_idle_bed: bool = True
 
     def __post_init__(self):
         if not (math.isfinite(self.step) and self.step > 0):
@@ -619,9 +622,13 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
         # Out of contact (bed ankle_y >= surface_y) the bed's outputs are zero and its doStep only
         # forgets the touchdown point (DESIGN.md, bed law): while both the inputs the bed holds and
         # the ones this step would set are out of contact, setting and reading the bed changes
-        # nothing, so the step skips both (the doStep, which advances the bed's time, still runs).
-        skip_ok = "ankle_y" in b_in and b_in.index("ankle_y") == iy and not coupling.iterative
+        # nothing, so the step skips both. Its doSteps over such a stretch only forget the touchdown
+        # point again, so they are deferred and made up as one doStep before the bed is next used
+        # (bed_from: the bed's time when its stepping was deferred, else None).
+        skip_ok = (coupling.skip_idle_bed and "ankle_y" in b_in and b_in.index("ankle_y") == iy
+                   and not coupling.iterative)
         bed_ay = -math.inf  # the bed's ankle_y input as last set (unknown at the start)
+        bed_from = None
         out_of_contact = [0.0] * n_b, [0.0, 0.0]
         y = get_y()
         good = (t0, y)
@@ -676,7 +683,12 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
             if (skip_ok and b_ay >= surface_y and bed_ay >= surface_y
                     and math.isfinite(sum(y_sig) + (sum(d_sig) if midpoint else 0.0))):
                 reaction, flags = out_of_contact
+                skipped = True
             else:
+                skipped = False
+                if bed_from is not None:  # make up the deferred doSteps of the bed
+                    step_b(bed_from, t - bed_from)
+                    bed_from = None
                 if b_set is None:
                     b_set = [v + s_mid * d for v, d in zip(y_sig, d_sig)]
                 set_b(b_set)
@@ -711,7 +723,10 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
             else:
                 set_a(tau + reaction)
                 step_a(t, h)
-            step_b(t, h)
+            if not skipped:
+                step_b(t, h)
+            elif bed_from is None:
+                bed_from = t
             row([t])
             row(y)
             row(tau)
@@ -729,6 +744,8 @@ def run(system, t0, t1, torque=zero_torque, feedback=None, coupling=Coupling(), 
             if progress is not None and t - last_report >= 0.1:
                 progress(t)
                 last_report = t
+        if bed_from is not None:  # the bed ends at t1 too
+            step_b(bed_from, t1 - bed_from)
         row([t1])
         row(y)
         for held in (tau, tau_fb, reaction, flags):  # the last step's inputs, repeated

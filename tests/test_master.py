@@ -153,3 +153,21 @@ def test_flight_coupling_error_and_order(body, bed):
     assert 3.0 < ratio_mid < 5.0
     assert 1.6 < ratio_zoh < 2.6
     assert err["midpoint", 1e-3] * DEG < 0.05
+
+
+def test_idle_bed_skipping_changes_nothing(body, bed):
+    """Above the bed the master neither sets nor reads the bed and makes up its doSteps in one:
+    a fall from 0.3 m higher (about 50 ms of flight before the touchdown, then 0.35 s on the bed
+    and the rebound) gives the same result as setting, reading and stepping the bed every step."""
+    x0 = X0.copy()
+    x0[1] += 0.3
+    system = master.System.from_files(body, bed, x0)
+    fb = posture_hold(params_from_body(body))
+    runs = [master.run(system, 0.0, 0.45, feedback=fb, coupling=master.Coupling(skip_idle_bed=skip))
+            for skip in (True, False)]
+    skipped, every_step = (r.data for r in runs)
+    assert not runs[0].partial and not runs[1].partial
+    assert np.any(skipped["in_contact"] > 0) and not np.all(skipped["in_contact"] > 0)
+    for name in skipped.dtype.names:
+        # exact: the same arithmetic in the same order (an idle bed's zero may be +0.0 or -0.0)
+        np.testing.assert_array_equal(skipped[name], every_step[name], err_msg=name)
