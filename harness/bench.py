@@ -23,6 +23,9 @@ def configure(parser):
     parser.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run, noisier)")
     parser.add_argument("--out", type=Path, default=Path("out/bench.json"),
                         help="results file (JSON; a Markdown table is written beside it)")
+    parser.add_argument("--readme", type=Path, default=None,
+                        help="also put the headline rows (every row with a target; per joint only the "
+                             "worst) between the bench markers of this Markdown file")
 
 
 def machine():
@@ -41,6 +44,37 @@ def markdown(rows, info):
         lines.append(f"| {r['area']} | {r['quantity']} | {shown} | {r.get('unit', '')} | "
                      f"{r.get('target', '')} | {met} | {r.get('note', '')} |")
     return "\n".join(lines) + "\n"
+
+
+def headline(rows):
+    """The rows with a target; of the per-joint inverse-dynamics rows only the worst joint of each set."""
+    out, worst = [], {}
+    for r in rows:
+        if not r.get("target"):
+            continue
+        q = r["quantity"]
+        if r["area"] == "inverse" and ": tau_" in q:
+            key = q.split(": tau_")[0]
+            joint = q.split(": tau_")[1].split()[0]
+            if key not in worst:
+                worst[key] = len(out)
+                out.append(dict(r, quantity=f"{key}: worst joint ({joint}) RMS error"))
+            elif r["value"] > out[worst[key]]["value"]:
+                out[worst[key]] = dict(r, quantity=f"{key}: worst joint ({joint}) RMS error")
+            continue
+        out.append(r)
+    return out
+
+
+def put_in_readme(path, table):
+    """Replace the text between <!-- bench:start --> and <!-- bench:end --> of a Markdown file."""
+    text = path.read_text()
+    start, end = "<!-- bench:start -->", "<!-- bench:end -->"
+    if start not in text or end not in text:
+        raise ValueError(f"{path}: no {start} ... {end} markers for the benchmark table")
+    head, rest = text.split(start, 1)
+    tail = rest.split(end, 1)[1]
+    atomic_write(path, f"{head}{start}\n{table}{end}{tail}")
 
 
 def atomic_write(path, text):
@@ -74,4 +108,6 @@ def run(args):
     table = markdown(rows, info)
     atomic_write(args.out.with_suffix(".md"), table)
     print(table)
+    if args.readme is not None:
+        put_in_readme(args.readme, markdown(headline(rows), info))
     return 0 if all(r.get("met") is not False for r in rows) else 1
