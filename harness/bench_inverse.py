@@ -5,6 +5,7 @@ joint torque over the analysed window (touchdown .. landing, leaving out 2 sampl
 take-off) as a percentage of that joint's peak |tau| there. Targets: noise-free <= 0.5 %, noisy
 (1 mm, 0.3 deg) <= 6 %. Smoothing by GCV (the default); also with noise level 0 for the noise-free
 recording (interpolation) and with the known noise level for the noisy one (Reinsch's criterion).
+Also the quintic smoothing spline (method 'quintic': GCV, or the unbiased risk with the known noise).
 Also the largest Eq. 7 residuals of the noise-free case (without 2 samples each side of take-off).
 Speed: the whole inverse dynamics of a 2 s, 120 Hz recording (spline fit with GCV, evaluation at the
 samples, Eq. 6, Eq. 7), target <= 50 ms: median and first call.
@@ -43,7 +44,7 @@ def analysed_window(t, phases):
     return win
 
 
-def joint_errors(case_dir, file, noise=None):
+def joint_errors(case_dir, file, noise=None, method="cubic"):
     """Per-joint RMS error [% of peak |tau|] (6,), the InverseDynamics and result at the samples."""
     p = model.params_from_body(load_body(case_dir / "body.json"))
     coef = load_bed(BED_FILE)
@@ -51,7 +52,7 @@ def joint_errors(case_dir, file, noise=None):
     if "generator" in meta and "bed" in meta["generator"]:
         coef = type(coef)(**meta["generator"]["bed"])
     rec = recording.read_recording(case_dir / file)
-    inv = inverse.prepare_recording(rec, p, coef, noise=noise)
+    inv = inverse.prepare_recording(rec, p, coef, noise=noise, method=method)
     res = inv.evaluate(rec.time)
     truth = np.loadtxt(case_dir / "truth_torques.csv", delimiter=",", skiprows=1)[:, 1:]
     win = analysed_window(rec.time, inv.phases)
@@ -68,12 +69,16 @@ def noise_levels(case_dir):
 def accuracy_rows(case_dir):
     rows = []
     name = case_dir.name
-    variants = [("noise-free, GCV", "recording.csv", None, TARGET_CLEAN),
-                ("noise-free, noise 0 (interpolating)", "recording.csv", np.zeros(9), TARGET_CLEAN),
-                ("noisy, GCV", "recording_noisy.csv", None, TARGET_NOISY),
-                ("noisy, known noise (Reinsch)", "recording_noisy.csv", noise_levels(case_dir), TARGET_NOISY)]
-    for label, file, noise, target in variants:
-        err, inv, res, win = joint_errors(case_dir, file, noise)
+    variants = [("noise-free, GCV", "recording.csv", None, TARGET_CLEAN, "cubic"),
+                ("noise-free, noise 0 (interpolating)", "recording.csv", np.zeros(9), TARGET_CLEAN, "cubic"),
+                ("noisy, GCV", "recording_noisy.csv", None, TARGET_NOISY, "cubic"),
+                ("noisy, known noise (Reinsch)", "recording_noisy.csv", noise_levels(case_dir), TARGET_NOISY, "cubic"),
+                ("noise-free, GCV, quintic", "recording.csv", None, TARGET_CLEAN, "quintic"),
+                ("noisy, GCV, quintic", "recording_noisy.csv", None, TARGET_NOISY, "quintic"),
+                ("noisy, known noise, quintic (unbiased risk)", "recording_noisy.csv", noise_levels(case_dir),
+                 TARGET_NOISY, "quintic")]
+    for label, file, noise, target, method in variants:
+        err, inv, res, win = joint_errors(case_dir, file, noise, method)
         for j, joint in enumerate(model.JOINTS):
             rows.append(dict(area="inverse", quantity=f"{name} {label}: tau_{joint} RMS error",
                              value=round(float(err[j]), 4), unit="% of peak", target=f"<= {target:g}",
@@ -109,17 +114,18 @@ def speed_rows(quick):
     p, coef, t, q, meta = speed_recording()
     repeats = 5 if quick else 30
 
-    def whole(meta_used):
-        inv = inverse.prepare(t, q, p, coef, meta=meta_used)
+    def whole(meta_used, method):
+        inv = inverse.prepare(t, q, p, coef, meta=meta_used, method=method)
         res = inv.evaluate(t)
         return res
 
     rows = []
-    for label, m in (("phases from meta.json", meta), ("phases detected", None)):
+    for label, m, method in (("phases from meta.json", meta, "cubic"), ("phases detected", None, "cubic"),
+                             ("phases from meta.json, quintic smoothing", meta, "quintic")):
         times = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            whole(m)
+            whole(m, method)
             times.append(1e3 * (time.perf_counter() - t0))
         med = float(np.median(times))
         rows.append(dict(area="inverse", quantity=f"inverse dynamics of a {t[-1]:.2f} s recording ({t.size} samples), "
@@ -139,6 +145,6 @@ def run(quick=False):
             print(f"[inverse] {r['quantity']}: {r['value']} {r['unit']} (target {r['target']})", flush=True)
         rows += case_rows
     rows += speed_rows(quick)
-    for r in rows[-2:]:
+    for r in rows[-3:]:
         print(f"[inverse] {r['quantity']}: {r['value']} ms ({r['note']})", flush=True)
     return rows

@@ -9,11 +9,11 @@ Eq. 6 is the M^-1-weighted projection of the paper: it spreads the inconsistency
 all nine equations instead of solving the six joint rows alone.
 
 API (the master calls these):
-    prepare(time, q, params, coef, noise=None, meta=None, bed_columns=None) -> InverseDynamics
+    prepare(time, q, params, coef, noise=None, meta=None, bed_columns=None, method="cubic") -> InverseDynamics
         time (n,) [s], q (n, 9) recorded coordinates [m, rad], params = model.Params,
         coef = bed.BedCoefficients, noise None (GCV) or (9,) [m, rad], meta dict with touchdown,
         takeoff, landing [s] (None: detected), bed_columns None or (n, 3) bed_dx, bed_dy [m], bed_theta [rad].
-    prepare_recording(recording, params, coef, noise=None) -> InverseDynamics (a harness.recording.Recording)
+    prepare_recording(recording, params, coef, noise=None, method="cubic") -> InverseDynamics (a harness.recording.Recording)
     InverseDynamics.evaluate(times) -> InverseResult       on ANY time grid inside the recording
         (a time equal to a switch time belongs to the phase that starts there)
     InverseDynamics.window -> (touchdown, landing) [s], .phases -> phases.Phases, .fit -> smoothing.SmoothFit
@@ -179,8 +179,13 @@ class InverseDynamics:
         return InverseResult(time=t, q=q, qd=qd, qdd=qdd, tau=tau, residual=res, bed=R, contact=contact)
 
 
-def prepare(time, q, params, coef, noise=None, meta=None, bed_columns=None, where="recording"):
-    """Smooth a recording, find its phases and return the InverseDynamics (see the module docstring)."""
+def prepare(time, q, params, coef, noise=None, meta=None, bed_columns=None, where="recording", method="cubic"):
+    """Smooth a recording, find its phases and return the InverseDynamics (see the module docstring).
+
+    method : 'cubic' (default: Reinsch's spline with jump terms, smoothing.fit) or 'quintic'
+        (smoothing.fit_quintic, penalty on the third derivative; better torques from noisy data,
+        worse from noise-free data: bench_inverse)
+    """
     time = np.asarray(time, dtype=float)
     q = np.asarray(q, dtype=float)
     if meta is not None and all(meta.get(k) is not None for k in phases_mod.PHASE_KEYS):
@@ -189,7 +194,7 @@ def prepare(time, q, params, coef, noise=None, meta=None, bed_columns=None, wher
         rough = smoothing.fit(time, q, noise=noise)
         ankle_y = lambda t: model.point_position(params, rough(t, 0), "ankle")[..., 1]  # noqa: E731
         phases = phases_mod.detect(time, ankle_y, coef.surface_y)
-    fit = smoothing.fit(time, q, noise=noise, breaks=phases.switches)
+    fit = smoothing.fit_method(method, time, q, noise=noise, breaks=phases.switches)
     starts = np.array([phases.touchdown, phases.landing])
     touchdown_x = tuple(float(x) for x in model.point_position(params, fit(starts, 0), "ankle")[:, 0])
     bed_fit = None
@@ -199,10 +204,10 @@ def prepare(time, q, params, coef, noise=None, meta=None, bed_columns=None, wher
                            bed_fit=bed_fit)
 
 
-def prepare_recording(recording, params, coef, noise=None):
+def prepare_recording(recording, params, coef, noise=None, method="cubic"):
     """InverseDynamics of a harness.recording.Recording (its meta.json phases if given)."""
     return prepare(recording.time, recording.q, params, coef, noise=noise, meta=recording.meta,
-                   bed_columns=recording.bed, where=str(recording.path))
+                   bed_columns=recording.bed, where=str(recording.path), method=method)
 
 
 def com_acceleration(p, q, qd, qdd):

@@ -266,3 +266,142 @@ def fit(t, y, noise=None, breaks=(), log10_lam=LOG10_LAM, lam=None):
     spline = CubicSpline(u, r - resid, axis=0, bc_type="natural")
     return SmoothFit(t0=float(t[0]), h=h, spline=spline, breaks=breaks, jumps=jumps, lam=lam,
                      noise=np.sqrt(np.mean(resid**2, axis=0)), t_min=float(t[0]), t_max=float(t[-1]))
+
+
+
+QUINTIC_LOG10_LAM = np.linspace(-3.0, 12.0, 301)   # trial lam of the quintic spline (u in samples), 0.05 decades
+QUINTIC_DEGREE = 5
+
+
+@dataclass(frozen=True, eq=False)
+class QuinticBasis:
+    """Quintic B-splines with a knot at every sample and their smoothing spectrum, for samples u (n,) [samples].
+
+    knots; X (n, nb) the design; mu (nb,), V (nb, nb) with X^T X V = (X^T X + P) V diag(mu) and
+    V^T (X^T X + P) V = I (P the Gram matrix of the third derivatives); W = (X V)^T (nb, n);
+    D5 (n-1, nb) the fifth derivative on each interval (constant there).
+    """
+
+    knots: np.ndarray
+    X: np.ndarray
+    mu: np.ndarray
+    V: np.ndarray
+    W: np.ndarray
+    D5: np.ndarray
+
+    @classmethod
+    def build(cls, u):
+        """The basis for knots u (n,): one dense generalised eigen-decomposition (nb = n + 4)."""
+        from scipy.interpolate import BSpline
+        deg = QUINTIC_DEGREE
+        knots = np.concatenate([np.full(deg, u[0]), u, np.full(deg, u[-1])])
+        basis = BSpline(knots, np.eye(knots.size - deg - 1), deg)
+        X = basis(u)                                                          # (n, nb)
+        xg, wg = np.polynomial.legendre.leggauss(deg)    # Gauss-Legendre, exact for the degree-4 integrand
+        a, b = u[:-1], u[1:]
+        xq = (0.5 * (b - a)[:, None] * xg + 0.5 * (a + b)[:, None]).ravel()
+        wq = (0.5 * (b - a)[:, None] * wg).ravel()
+        D3 = basis(xq, 3)
+        P = D3.T @ (wq[:, None] * D3)
+        XtX = X.T @ X
+        mu, V = scipy.linalg.eigh(XtX, XtX + P)
+        mu = np.clip(mu, 0.0, 1.0)
+        return cls(knots=knots, X=X, mu=mu, V=V, W=(X @ V).T, D5=basis(0.5 * (a + b), 5))
+
+    def coefficients(self, y, lam):
+        """B-spline coefficients (nb, ncol) of the fits to y (n, ncol) for lam (ncol,) or a scalar."""
+        lam = np.asarray(lam, dtype=float)
+        return self.V @ ((self.W @ y) / (self.mu[:, None] + lam * (1.0 - self.mu[:, None])))
+
+    def select(self, y, noise, log10_lam):
+        """lam (ncol,) by GCV (noise None) or by the unbiased risk RSS + 2 sigma^2 trace(S) (noise (ncol,))."""
+        n = y.shape[0]
+        lam = 10.0 ** np.asarray(log10_lam, dtype=float)
+        z2 = (self.W @ y) ** 2
+        den = self.mu[None, :] + lam[:, None] * (1.0 - self.mu[None, :])     # (L, nb)
+        rss = np.maximum(np.sum(y**2, axis=0)[None, :] - 2.0 * (1.0 / den) @ z2 + (self.mu / den**2) @ z2, 0.0)
+        trace = np.sum(self.mu / den, axis=1)                                # (L,)
+        if noise is None:
+            best = np.argmin(n * rss / np.maximum(n - trace, 1e-12)[:, None] ** 2, axis=0)
+        else:
+            best = np.argmin(rss + 2.0 * np.asarray(noise)[None, :] ** 2 * trace[:, None], axis=0)
+        return lam[best]
+
+
+def _quintic_jumps(basis, y, J, near, lam):
+    """Jump coefficients (2k, ncol) that make the fit's s^(5) jumps at the knots in `near` smallest."""
+    c = np.zeros((J.shape[1], y.shape[1]))
+    if not J.shape[1]:
+        return c
+    for col in range(y.shape[1]):
+        fy = basis.D5 @ basis.coefficients(y[:, col:col + 1], lam[col])
+        fj = basis.D5 @ basis.coefficients(J, lam[col])
+        c[:, col] = np.linalg.lstsq(np.diff(fj, axis=0)[near], np.diff(fy, axis=0)[near, 0], rcond=None)[0]
+    return c
+
+
+def fit_quintic(t, y, noise=None, breaks=(), log10_lam=QUINTIC_LOG10_LAM, lam=None):
+    """Quintic smoothing spline (penalty on the third derivative) of every column, jump terms as in `fit`.
+
+    y(t) = s(t) + sum_k [c_k (t - t_k)_+^2 + e_k (t - t_k)_+^3] with s the natural quintic smoothing
+    spline of y less the jump terms: knots at the samples, it minimises
+    sum (r_i - s(t_i))^2 + lam int (d^3 s / du^3)^2 du, u = (t - t0) / h in samples. Woltring (1986,
+    GCVSPL) recommends quintic splines where accelerations are wanted: at the same noise reduction
+    their q'' has less bias than the cubic's. s is exact: penalised least squares in the quintic
+    B-splines with a knot at every sample (a space that holds the minimiser) with the exact Gram
+    matrix of the third derivatives.
+
+    The jump terms are chosen as in `fit` (the smoothest join), here by the jumps of s^(5) (constant
+    between knots) at the knots within NEAR samples of a switch. (Freeing the jumps inside the penalty
+    instead, as knots of multiplicity 4, forces a zero third derivative beside each switch, the natural
+    condition of a free q'' jump: it lost 30 % of an 8 m/s^2 jump.) lam per column by GCV (noise None)
+    or, with known noise levels sigma, by the unbiased risk (Mallows' C_p: minimise
+    RSS + 2 sigma^2 trace(S)); Reinsch's criterion RSS = n sigma^2 over-smooths the quintic's q''
+    (neck torque error 7.7 % on back_straight). Steps: lam for y, jumps, lam for y less the jumps,
+    twice; all trial lam at once from one generalised eigen-decomposition X^T X v = mu (X^T X + P) v.
+
+    Parameters and result as `fit` (SmoothFit whose spline is a BSpline in u).
+    """
+    from scipy.interpolate import BSpline
+
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if y.ndim == 1:
+        y = y[:, None]
+    n, ncol = y.shape[0], y.shape[1]
+    if t.ndim != 1 or t.size != n or n < 8:
+        raise ValueError(f"quintic smoothing needs t (n,) and y (n, ncol) with n >= 8, got {t.shape}, {y.shape}")
+    if noise is not None:
+        noise = np.broadcast_to(np.asarray(noise, dtype=float), (ncol,))
+        if np.any(~np.isfinite(noise)) or np.any(noise < 0):
+            raise ValueError(f"noise levels must be finite and >= 0, got {noise}")
+    h = float(np.median(np.diff(t)))
+    u = (t - t[0]) / h
+    breaks = np.array(sorted(float(b) for b in breaks
+                             if np.sum(t < b) >= MIN_SIDE and np.sum(t >= b) >= MIN_SIDE), dtype=float)
+    J = jump_basis(t, breaks)                                                 # (n, 2k) [s^2, s^3]
+    basis = QuinticBasis.build(u)
+    near = np.zeros(n - 2, dtype=bool)                                        # interior knots u[1:-1]
+    for b in breaks:
+        near |= np.abs(t[1:-1] - b) <= NEAR * h
+    if lam is None:
+        lam = basis.select(y, noise, log10_lam)
+        for _ in range(2):
+            lam = basis.select(y - J @ _quintic_jumps(basis, y, J, near, lam), noise, log10_lam)
+    lam = np.array(np.broadcast_to(np.asarray(lam, dtype=float), (ncol,)))
+    jumps = _quintic_jumps(basis, y, J, near, lam)
+    r = y - J @ jumps
+    coef = np.stack([basis.coefficients(r[:, j:j + 1], lam[j])[:, 0] for j in range(ncol)], axis=1)
+    return SmoothFit(t0=float(t[0]), h=h, spline=BSpline(basis.knots, coef, QUINTIC_DEGREE), breaks=breaks,
+                     jumps=jumps, lam=lam, noise=np.sqrt(np.mean((r - basis.X @ coef) ** 2, axis=0)),
+                     t_min=float(t[0]), t_max=float(t[-1]))
+
+
+METHODS = {"cubic": fit, "quintic": fit_quintic}
+
+
+def fit_method(method, t, y, noise=None, breaks=()):
+    """Smoothing by name: 'cubic' (fit, the default) or 'quintic' (fit_quintic)."""
+    if method not in METHODS:
+        raise ValueError(f"smoothing method {method!r}; expected one of {sorted(METHODS)}")
+    return METHODS[method](t, y, noise=noise, breaks=breaks)

@@ -72,20 +72,25 @@ def test_eq7_measures_inconsistency_and_eq6_is_the_weighted_projection(params):
 # Where the benchmark shows the 6 % target missed for noisy data (the neck: the smallest torque,
 # 18-35 N m peak, which Eq. 6 couples to the hip's noisy relative acceleration): the measured value
 # [%], bench of 2026-12-14. These are asserted as regression bounds (measured + ~0.3) and, separately,
-# against the target as strict xfails, so a fix shows.
+# against the target as strict xfails, so a fix shows. These misses are the default cubic smoothing's;
+# the quintic smoothing (method 'quintic', variants quintic_*) meets every target in all four cases
+# (neck, worst case back_straight: 5.92 % with GCV, 5.77 % with the known noise).
 MISSED = {("back_tuck", "gcv", "neck"): 6.30, ("front_tuck", "gcv", "neck"): 7.81,
           ("front_tuck", "known", "neck"): 6.14, ("back_straight", "gcv", "neck"): 7.13,
           ("back_straight", "known", "neck"): 6.60}
-VARIANTS = {"clean": ("recording.csv", False, bench_inverse.TARGET_CLEAN),
-            "gcv": ("recording_noisy.csv", False, bench_inverse.TARGET_NOISY),
-            "known": ("recording_noisy.csv", True, bench_inverse.TARGET_NOISY)}
+VARIANTS = {"clean": ("recording.csv", False, bench_inverse.TARGET_CLEAN, "cubic"),
+            "quintic_clean": ("recording.csv", False, bench_inverse.TARGET_CLEAN, "quintic"),
+            "gcv": ("recording_noisy.csv", False, bench_inverse.TARGET_NOISY, "cubic"),
+            "known": ("recording_noisy.csv", True, bench_inverse.TARGET_NOISY, "cubic"),
+            "quintic_gcv": ("recording_noisy.csv", False, bench_inverse.TARGET_NOISY, "quintic"),
+            "quintic_known": ("recording_noisy.csv", True, bench_inverse.TARGET_NOISY, "quintic")}
 
 
 @functools.lru_cache(maxsize=None)
 def errors(case_dir, variant):
-    file, known, _ = VARIANTS[variant]
+    file, known, _, method = VARIANTS[variant]
     noise = bench_inverse.noise_levels(case_dir) if known else None
-    return bench_inverse.joint_errors(case_dir, file, noise)[0]
+    return bench_inverse.joint_errors(case_dir, file, noise, method)[0]
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))

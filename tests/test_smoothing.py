@@ -107,3 +107,61 @@ def test_bad_input():
     fit = smoothing.fit(t, np.zeros(10))
     with pytest.raises(ValueError, match="derivative order"):
         fit(t, 3)
+
+
+@pytest.mark.parametrize("tk", [0.5 + 0.37 * H, 0.5])    # between samples and on a sample
+def test_quintic_keeps_jump_and_is_c1_at_switch(tk):
+    """The quintic fit lets q'' jump at a switch (kept to 1 %) but keeps q and q' continuous there."""
+    t = np.arange(150) * H
+    y, _ = jumpy(t, tk)
+    fit = smoothing.fit_quintic(t, y, lam=[1e-6], breaks=[tk])
+    near = np.concatenate([t[(t > tk - 6 * H) & (t < tk + 6 * H)], [tk, tk - 1e-9]])
+    exact = jumpy(near, tk)[1]
+    # an 8 m/s^2 jump on a signal with |y''| ~ 70 m/s^2: nearly interpolating, within 1 % of the jump
+    assert np.max(np.abs(fit(near, 2)[:, 0] - exact)) < 0.08
+    # C^1 at tk even when tk is a sample time (no knot of multiplicity 5): q' continuous to rounding
+    left, right = fit(np.array([tk - 1e-9, tk]), 1)[:, 0]
+    assert abs(left - right) < 1e-5
+
+
+def test_quintic_limits():
+    """lam -> infinity gives the least-squares quadratic (the penalty's null space), checked by polyfit."""
+    rng = np.random.default_rng(4)
+    t = np.arange(120) * H
+    y = signal(t)[0] + rng.normal(0, 0.01, t.size)
+    fit = smoothing.fit_quintic(t, y, lam=[1e16])
+    ref = np.polyval(np.polyfit(t, y, 2), t)
+    # at lam 1e16 the fit has converged to its limit; what is left (1e-6 of a unit signal) is the rounding
+    # of the generalised eigen-decomposition (the same at 1e14 .. 1e20): allow 3e-6
+    np.testing.assert_allclose(fit(t)[:, 0], ref, atol=3e-6)
+
+
+def test_quintic_noisy_acceleration_better_than_cubic():
+    """On noisy samples of a smooth signal the quintic (GCV) estimates y'' better than the cubic (GCV)."""
+    t = np.arange(180) * H
+    y, _, ydd = signal(t)
+    inner = slice(10, -10)
+    errs = []
+    for seed in range(5):
+        noisy = y + np.random.default_rng(seed).normal(0, 0.005, t.size)
+        e = [np.sqrt(np.mean((f(t[inner], 2)[:, 0] - ydd[inner]) ** 2)) for f in
+             (smoothing.fit(t, noisy), smoothing.fit_quintic(t, noisy))]
+        errs.append(e)
+    cubic, quintic = np.mean(errs, axis=0)
+    # higher order: smaller bias at the same noise reduction. Measured: 1.4 vs 3.1 m/s^2 (45 %); every
+    # seed alone is below 60 %. Assert the mean below 70 % of the cubic's
+    assert quintic < 0.7 * cubic, (cubic, quintic)
+
+
+def test_quintic_noise_level_uses_unbiased_risk():
+    """With the noise level known, the residual RMS is close to sigma sqrt(1 - df/n) (C_p choice)."""
+    rng = np.random.default_rng(6)
+    t = np.arange(240) * H
+    sigma = 5e-3
+    fit = smoothing.fit_quintic(t, signal(t)[0] + rng.normal(0, sigma, t.size), noise=[sigma])
+    # the smooth signal needs few degrees of freedom: the residual RMS lies within 0.8 .. 1.02 sigma
+    assert 0.8 * sigma < fit.noise[0] < 1.02 * sigma
+    with pytest.raises(ValueError, match="n >= 8"):
+        smoothing.fit_quintic(t[:6], np.zeros(6))
+    with pytest.raises(ValueError, match="smoothing method"):
+        smoothing.fit_method("septic", t, np.zeros(t.size))
