@@ -271,6 +271,7 @@ def fit(t, y, noise=None, breaks=(), log10_lam=LOG10_LAM, lam=None):
 
 QUINTIC_LOG10_LAM = np.linspace(-3.0, 12.0, 301)   # trial lam of the quintic spline (u in samples), 0.05 decades
 QUINTIC_DEGREE = 5
+QUINTIC_GCV_ALPHA = 1.1   # modified GCV n RSS / (n - alpha df)^2 (Kim & Gu 2004 use 1.4): see fit_quintic
 
 
 @dataclass(frozen=True, eq=False)
@@ -304,7 +305,7 @@ class QuinticBasis:
         D3 = basis(xq, 3)
         P = D3.T @ (wq[:, None] * D3)
         XtX = X.T @ X
-        mu, V = scipy.linalg.eigh(XtX, XtX + P)
+        mu, V = scipy.linalg.eigh(XtX, XtX + P, driver="gvd")   # divide and conquer: 2.4x the default here
         mu = np.clip(mu, 0.0, 1.0)
         return cls(knots=knots, X=X, mu=mu, V=V, W=(X @ V).T, D5=basis(0.5 * (a + b), 5))
 
@@ -322,7 +323,7 @@ class QuinticBasis:
         rss = np.maximum(np.sum(y**2, axis=0)[None, :] - 2.0 * (1.0 / den) @ z2 + (self.mu / den**2) @ z2, 0.0)
         trace = np.sum(self.mu / den, axis=1)                                # (L,)
         if noise is None:
-            best = np.argmin(n * rss / np.maximum(n - trace, 1e-12)[:, None] ** 2, axis=0)
+            best = np.argmin(n * rss / np.maximum(n - QUINTIC_GCV_ALPHA * trace, 1e-12)[:, None] ** 2, axis=0)
         else:
             best = np.argmin(rss + 2.0 * np.asarray(noise)[None, :] ** 2 * trace[:, None], axis=0)
         return lam[best]
@@ -357,8 +358,13 @@ def fit_quintic(t, y, noise=None, breaks=(), log10_lam=QUINTIC_LOG10_LAM, lam=No
     condition of a free q'' jump: it lost 30 % of an 8 m/s^2 jump.) lam per column by GCV (noise None)
     or, with known noise levels sigma, by the unbiased risk (Mallows' C_p: minimise
     RSS + 2 sigma^2 trace(S)); Reinsch's criterion RSS = n sigma^2 over-smooths the quintic's q''
-    (neck torque error 7.7 % on back_straight). Steps: lam for y, jumps, lam for y less the jumps,
-    twice; all trial lam at once from one generalised eigen-decomposition X^T X v = mu (X^T X + P) v.
+    (neck torque error 7.7 % on back_straight). The GCV is the modified one, n RSS / (n - alpha df)^2
+    with alpha = QUINTIC_GCV_ALPHA = 1.1: plain GCV (alpha = 1) now and then takes the near-interpolating
+    end of the grid for one column (2 of 10 extra noise realisations of back_pike: neck/elbow errors
+    up to 47 %); alpha 1.1 .. 1.4 removed those failures in 40 realisations; 1.2 and above cost the
+    reference back_straight recording its 6 % (6.05, 6.28 %) and 1.4 the noise-free one its 0.5 %.
+    Steps: lam for y, jumps, lam for y less the jumps, twice; all trial lam at once from one generalised
+    eigen-decomposition X^T X v = mu (X^T X + P) v.
 
     Parameters and result as `fit` (SmoothFit whose spline is a BSpline in u).
     """
