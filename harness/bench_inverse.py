@@ -8,7 +8,7 @@ recording (interpolation) and with the known noise level for the noisy one (Rein
 Also the quintic smoothing spline (method 'quintic': GCV, or the unbiased risk with the known noise).
 Also the largest Eq. 7 residuals of the noise-free case (without 2 samples each side of take-off).
 Speed: the whole inverse dynamics of a 2 s, 120 Hz recording (spline fit with GCV, evaluation at the
-samples, Eq. 6, Eq. 7), target <= 50 ms: median and first call.
+samples, Eq. 6, Eq. 7), target <= 50 ms: median and first call; also with the quintic smoothing.
 """
 
 import json

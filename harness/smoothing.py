@@ -31,6 +31,12 @@ actual sample times: one banded solve per column (Reinsch's algorithm) and the n
 through the smoothed values, identical to make_smoothing_spline's result for the same lam
 (tests/test_smoothing.py checks it). q, q', q'' are analytic at any time.
 
+fit_quintic is the alternative (inverse.prepare(..., method="quintic")): the quintic smoothing spline
+(penalty on the third derivative) with the same jump terms, lam by a modified GCV or by the unbiased
+risk from a known noise level. From noisy recordings its torques are better (bench_inverse: every
+joint within 6 % on the four reference cases, where the cubic leaves the neck at 6.3-7.8 %); from
+noise-free ones worse (0.41 % against 0.24 % of peak), and it costs a dense eigen-decomposition.
+
 Only samples within the recording are used; the analysed window should lie inside it with a few
 samples to spare at each end (the paper's remedy for the natural end conditions s'' = 0).
 """

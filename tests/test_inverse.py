@@ -74,7 +74,7 @@ def test_eq7_measures_inconsistency_and_eq6_is_the_weighted_projection(params):
 # [%], bench of 2026-12-14. These are asserted as regression bounds (measured + ~0.3) and, separately,
 # against the target as strict xfails, so a fix shows. These misses are the default cubic smoothing's;
 # the quintic smoothing (method 'quintic', variants quintic_*) meets every target in all four cases
-# (neck, worst case back_straight: 5.92 % with GCV, 5.77 % with the known noise).
+# (neck, worst case back_straight: 5.93 % with GCV, 5.77 % with the known noise).
 MISSED = {("back_tuck", "gcv", "neck"): 6.30, ("front_tuck", "gcv", "neck"): 7.81,
           ("front_tuck", "known", "neck"): 6.14, ("back_straight", "gcv", "neck"): 7.13,
           ("back_straight", "known", "neck"): 6.60}
@@ -256,3 +256,27 @@ def test_cli_plots(tmp_path):
     assert code in (0, 1)
     for name in ("torques.png", "bed.png", "residuals.png", "com_path.png"):
         assert (tmp_path / "plots" / name).stat().st_size > 10_000
+
+
+def test_quintic_gcv_does_not_interpolate_noise(monkeypatch):
+    """A fresh noise realisation (seed 100) of back_pike where plain GCV (alpha 1) picked the
+    interpolating end for the forearm (elbow error 47 %): the modified GCV (alpha 1.1) stays smooth."""
+    import dataclasses
+
+    from harness import smoothing
+    p, coef, meta = case_inputs(PIKE)
+    rec = recording.read_recording(PIKE / "recording.csv")
+    sigma = bench_inverse.noise_levels(PIKE)
+    noisy = dataclasses.replace(rec, q=rec.q + np.random.default_rng(100).normal(0, 1, rec.q.shape) * sigma)
+    truth = np.loadtxt(PIKE / "truth_torques.csv", delimiter=",", skiprows=1)[:, 1:]
+
+    def worst(alpha):
+        monkeypatch.setattr(smoothing, "QUINTIC_GCV_ALPHA", alpha)
+        inv = inverse.prepare_recording(noisy, p, coef, method="quintic")
+        win = bench_inverse.analysed_window(rec.time, inv.phases)
+        tau = inv.evaluate(rec.time).tau
+        err = np.sqrt(np.mean((tau[win] - truth[win]) ** 2, axis=0)) / np.abs(truth[win]).max(axis=0)
+        return 100.0 * err.max()
+    # measured 4.7 % with alpha 1.1 (the 6 % target) and 47 % with alpha 1 (the failure: > 20 %)
+    assert worst(smoothing.QUINTIC_GCV_ALPHA) <= bench_inverse.TARGET_NOISY
+    assert worst(1.0) > 20.0
