@@ -12,8 +12,10 @@ API (the master calls these):
     prepare(time, q, params, coef, noise=None, meta=None, bed_columns=None, method="cubic") -> InverseDynamics
         time (n,) [s], q (n, 9) recorded coordinates [m, rad], params = model.Params,
         coef = bed.BedCoefficients, noise None (GCV) or (9,) [m, rad], meta dict with touchdown,
-        takeoff, landing [s] (None: detected), bed_columns None or (n, 3) bed_dx, bed_dy [m], bed_theta [rad].
-    prepare_recording(recording, params, coef, noise=None, method="cubic") -> InverseDynamics (a harness.recording.Recording)
+        takeoff, landing [s] (None: detected), bed_columns None or (n, 3) bed_dx, bed_dy [m], bed_theta [rad],
+        method "cubic" (smoothing.fit, the default) or "quintic" (smoothing.fit_quintic: better from noisy data).
+    prepare_recording(recording, params, coef, noise=None, method="cubic") -> InverseDynamics
+        (of a harness.recording.Recording)
     InverseDynamics.evaluate(times) -> InverseResult       on ANY time grid inside the recording
         (a time equal to a switch time belongs to the phase that starts there)
     InverseDynamics.window -> (touchdown, landing) [s], .phases -> phases.Phases, .fit -> smoothing.SmoothFit
