@@ -44,6 +44,10 @@ def configure(parser):
     parser.add_argument("--grid-hz", type=float, default=None,
                         help="write the result on a uniform grid of this rate [Hz] instead of the sample times")
     parser.add_argument("--summary", type=Path, default=None, help="write the consistency summary as JSON")
+    parser.add_argument("--smoothing", choices=("cubic", "quintic"), default="cubic",
+                        help="smoothing spline: cubic (Reinsch, the paper's; default) or quintic (penalises "
+                             "the third derivative; better torques from noisy data, slightly worse on "
+                             "noise-free data)")
 
 
 def parse_noise(text, meta, where):
@@ -145,13 +149,14 @@ def checks_met(summary):
 def run(args):
     rec, p, coef, noise, body_path = load_inputs(args)
     try:
-        inv = inverse.prepare_recording(rec, p, coef, noise=noise)
+        inv = inverse.prepare_recording(rec, p, coef, noise=noise, method=args.smoothing)
     except ValueError as exc:
         raise InputError(f"{args.recording}: {exc}") from None
     times = output_times(rec, inv, args.grid_hz)
     res = inv.evaluate(times)
     summary = inverse.consistency(p, res, inv.phases, exclude=inv.takeoff_exclusion)
     summary["phases"] = inv.phases.as_dict()
+    summary["smoothing_method"] = args.smoothing
     summary["smoothing_lam"] = dict(zip(model.COORDINATES, (float(v) for v in inv.fit.lam)))
     summary["notes"] = list(rec.notes)
     write_csv(args.out, COLUMNS, result_table(res))

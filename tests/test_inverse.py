@@ -280,3 +280,27 @@ def test_quintic_gcv_does_not_interpolate_noise(monkeypatch):
     # measured 4.7 % with alpha 1.1 (the 6 % target) and 47 % with alpha 1 (the failure: > 20 %)
     assert worst(smoothing.QUINTIC_GCV_ALPHA) <= bench_inverse.TARGET_NOISY
     assert worst(1.0) > 20.0
+
+
+def test_cli_quintic_smoothing_option(tmp_path):
+    """--smoothing quintic reaches prepare_recording: the CLI's torques on the noisy back_straight
+    (the case where the cubic misses the neck at 7.1 %) meet the issue's 6 % target per joint,
+    measured as the bench measures it (its analysed window and peak)."""
+    import types
+    case = RECORDINGS / "back_straight"
+    out, summary = tmp_path / "q.csv", tmp_path / "q.json"
+    code = cli.main(["inverse", str(case / "recording_noisy.csv"), "--out", str(out),
+                     "--smoothing", "quintic", "--summary", str(summary)])
+    assert code in (0, 1)  # noisy data fail the Eq. 7 residual limits: exit 1 is the documented answer
+    assert json.loads(summary.read_text())["smoothing_method"] == "quintic"
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    truth = np.loadtxt(case / "truth_torques.csv", delimiter=",", skiprows=1)
+    meta = json.loads((case / "meta.json").read_text())
+    t = truth[:, 0]
+    win = bench_inverse.analysed_window(t, types.SimpleNamespace(**{k: meta[k] for k in ("touchdown", "takeoff", "landing")}))
+    sim = np.stack([np.interp(t[win], data[:, 0], data[:, j]) for j in range(1, 7)], -1)
+    ref = truth[win, 1:7]
+    rms = np.sqrt(np.mean((sim - ref) ** 2, axis=0)) / np.abs(ref).max(axis=0)
+    # the issue's noisy target; the bench measures the quintic's worst joint (neck) here at 5.93 %
+    assert np.all(rms <= 0.06), rms
+    assert rms[5] > 0.05, rms  # the same measure as the bench's, not a gentler one
