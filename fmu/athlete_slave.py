@@ -14,6 +14,7 @@ RK4 stage; the divergence test runs on plain floats and builds its message only 
 """
 
 import math
+import operator
 import re
 
 import numpy as np
@@ -87,6 +88,7 @@ class AthleteSlave(SteppingChecks, Fmi2Slave):
         self._input_of_vr = {vr: v.name for vr, v in self.vars.items() if v.name in self._inputs}
         self._output_of_vr = {vr: STATE_INDEX.get(v.name, v.name) for vr, v in self.vars.items()
                               if v.name in STATE_INDEX or v.name in DERIVED_OF}
+        self._read_plans = {}  # tuple of value references -> get_real's plan (see _read_plan)
         self._initialize_state()
 
     # --- setters and getters -------------------------------------------------------------
@@ -107,9 +109,38 @@ class AthleteSlave(SteppingChecks, Fmi2Slave):
                 self._set_input(name, value)   # records and logs it
 
     def get_real(self, vrs):
-        """fmi2GetReal: state outputs from the state list, derived ones cached per state, others by getter."""
+        """fmi2GetReal: state outputs from the state list, derived ones cached per state, others by getter.
+
+        A request of some state outputs followed by derived ones (what a master reads every step)
+        is answered by a plan made once per list of value references.
+        """
         if self._dirty:
             self._initialize_state()
+        key = tuple(vrs)
+        plan = self._read_plans.get(key)
+        if plan is None:
+            plan = self._read_plans[key] = self._read_plan(key)
+        if plan is None:
+            return self._get_real_each(vrs)
+        pick, n_state, derived_names = plan
+        out = list(pick(self._values)) if n_state > 1 else [pick(self._values)]
+        derived = self._derived
+        for name in derived_names:
+            value = derived.get(name)
+            out.append(self._get_derived(name) if value is None else value)
+        return out
+
+    def _read_plan(self, vrs):
+        """(itemgetter of the state outputs, their count, derived names) for state outputs first,
+        then derived ones; None for any other request."""
+        keys = [self._output_of_vr.get(vr) for vr in vrs]
+        n_state = next((i for i, k in enumerate(keys) if k.__class__ is not int), len(keys))
+        rest = keys[n_state:]
+        if n_state == 0 or not all(k.__class__ is str for k in rest):
+            return None
+        return operator.itemgetter(*keys[:n_state]), n_state, tuple(rest)
+
+    def _get_real_each(self, vrs):
         outputs, values, derived = self._output_of_vr, self._values, self._derived
         out = []
         for vr in vrs:
