@@ -57,7 +57,9 @@ def run(quick=False):
     """Rows (area, quantity, value, unit, target, met, note) of the study benchmark."""
     from distributed import Client, LocalCluster
 
-    n_runs, repeats = (6, 1) if quick else (24, 3)
+    # 48 runs: a study of real size, where the pool start weighs as it does in use (with 24 runs of
+    # about 0.15 s the start of the pool alone took 0.05-0.1 of the 2-worker wall time)
+    n_runs, repeats = (6, 1) if quick else (48, 3)
     study, setup, what = _case(n_runs)
     best, busy = {}, {}
 
