@@ -14,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .paths import ROOT
+from somersault_physics.body import load_body
+
+from .paths import DEFAULT_BODY, ROOT
 
 CASE = ROOT / "data" / "recordings" / "back_pike"
 OUT = ROOT / "modelica" / "Trampoline" / "Examples" / "BackPike.mo"
@@ -73,6 +75,9 @@ def write(case=CASE, out=OUT, step=STEP):
     case = Path(case)
     if not (case / "meta.json").is_file():
         raise ValueError(f"{case}: no meta.json (expected a generated recording directory)")
+    if not (case / "body.json").is_file() or load_body(case / "body.json").segments != load_body(DEFAULT_BODY).segments:
+        raise ValueError(f"{case / 'body.json'}: the segments must equal {DEFAULT_BODY} (the defaults of "
+                         f"Trampoline.BodyParameters, which the Somersault example uses)")
     traj = reference_trajectory(case)
     t0, q0, qd0, table = takeoff_table(traj, step)
     out = Path(out)

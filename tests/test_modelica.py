@@ -440,6 +440,9 @@ def test_command_line(tmp_path, capsys):
 def test_tables_command_rejects_a_directory_without_a_recording(tmp_path, capsys):
     assert mt.main(["--case", str(tmp_path), "--out", str(tmp_path / "x.mo")]) == 2
     assert "no meta.json" in capsys.readouterr().err and not (tmp_path / "x.mo").exists()
+    (tmp_path / "meta.json").write_text((BACK_PIKE / "meta.json").read_text())  # no body.json
+    assert mt.main(["--case", str(tmp_path), "--out", str(tmp_path / "x.mo")]) == 2
+    assert "body.json" in capsys.readouterr().err and not (tmp_path / "x.mo").exists()
     with pytest.raises(ValueError, match="table step"):
         mt.takeoff_table(None, step=0.0)
 
