@@ -219,6 +219,27 @@ def _exact_fit(bands, u, t, y, X, breaks, lam, h):
     return c, y - X @ c, lam[None, :] * q_times(bands, gamma)
 
 
+def _inputs(t, y, noise, breaks, n_min, what):
+    """Checked inputs of a fit: t (n,), y (n, ncol), noise (ncol,) or None, the sample step h [s],
+    u = (t - t0) / h, and the switch times with at least MIN_SIDE samples on each side."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if y.ndim == 1:
+        y = y[:, None]
+    n, ncol = y.shape[0], y.shape[1]
+    if t.ndim != 1 or t.size != n or n < n_min:
+        raise ValueError(f"{what} needs t (n,) and y (n, ncol) with n >= {n_min}, got {t.shape}, {y.shape}")
+    if noise is not None:
+        noise = np.broadcast_to(np.asarray(noise, dtype=float), (ncol,))
+        if np.any(~np.isfinite(noise)) or np.any(noise < 0):
+            raise ValueError(f"noise levels must be finite and >= 0, got {noise}")
+    h = float(np.median(np.diff(t)))
+    u = (t - t[0]) / h
+    breaks = np.array(sorted(float(b) for b in breaks
+                             if np.sum(t < b) >= MIN_SIDE and np.sum(t >= b) >= MIN_SIDE), dtype=float)
+    return t, y, n, ncol, noise, h, u, breaks
+
+
 def fit(t, y, noise=None, breaks=(), log10_lam=LOG10_LAM, lam=None):
     """Fit smoothing splines to every column of y sampled at times t.
 
@@ -235,21 +256,7 @@ def fit(t, y, noise=None, breaks=(), log10_lam=LOG10_LAM, lam=None):
     -------
     SmoothFit
     """
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    if y.ndim == 1:
-        y = y[:, None]
-    n, ncol = y.shape[0], y.shape[1]
-    if t.ndim != 1 or t.size != n or n < 5:
-        raise ValueError(f"smoothing needs t (n,) and y (n, ncol) with n >= 5, got {t.shape}, {y.shape}")
-    if noise is not None:
-        noise = np.broadcast_to(np.asarray(noise, dtype=float), (ncol,))
-        if np.any(~np.isfinite(noise)) or np.any(noise < 0):
-            raise ValueError(f"noise levels must be finite and >= 0, got {noise}")
-    h = float(np.median(np.diff(t)))
-    u = (t - t[0]) / h
-    breaks = np.array(sorted(float(b) for b in breaks
-                             if np.sum(t < b) >= MIN_SIDE and np.sum(t >= b) >= MIN_SIDE), dtype=float)
+    t, y, n, ncol, noise, h, u, breaks = _inputs(t, y, noise, breaks, 5, "smoothing")
     X = jump_basis(t, breaks)                                               # (n, 2k) [s^2, s^3]
     k = X.shape[1]
     bands = reinsch_bands(u)
@@ -376,21 +383,7 @@ def fit_quintic(t, y, noise=None, breaks=(), log10_lam=QUINTIC_LOG10_LAM, lam=No
     """
     from scipy.interpolate import BSpline
 
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    if y.ndim == 1:
-        y = y[:, None]
-    n, ncol = y.shape[0], y.shape[1]
-    if t.ndim != 1 or t.size != n or n < 8:
-        raise ValueError(f"quintic smoothing needs t (n,) and y (n, ncol) with n >= 8, got {t.shape}, {y.shape}")
-    if noise is not None:
-        noise = np.broadcast_to(np.asarray(noise, dtype=float), (ncol,))
-        if np.any(~np.isfinite(noise)) or np.any(noise < 0):
-            raise ValueError(f"noise levels must be finite and >= 0, got {noise}")
-    h = float(np.median(np.diff(t)))
-    u = (t - t[0]) / h
-    breaks = np.array(sorted(float(b) for b in breaks
-                             if np.sum(t < b) >= MIN_SIDE and np.sum(t >= b) >= MIN_SIDE), dtype=float)
+    t, y, n, ncol, noise, h, u, breaks = _inputs(t, y, noise, breaks, 8, "quintic smoothing")
     J = jump_basis(t, breaks)                                                 # (n, 2k) [s^2, s^3]
     basis = QuinticBasis.build(u)
     near = np.zeros(n - 2, dtype=bool)                                        # interior knots u[1:-1]
