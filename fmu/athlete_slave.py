@@ -18,13 +18,12 @@ import operator
 import re
 
 import numpy as np
-from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.fmi2slave import Fmi2Slave
-from slave_stepping import SteppingChecks, drop_repeated_path
+from slave_stepping import SteppingChecks
 from pythonfmu.variables import Real
 
-from somersault_physics import __version__, integrate, interface, model
+from somersault_physics import integrate, interface, model
 from somersault_physics.body import SEGMENTS, Body
 
 TUNABLE = ("rk4_substep", "max_speed", "max_rate")  # may change between steps; the body may not
@@ -42,28 +41,18 @@ class AthleteSlave(SteppingChecks, Fmi2Slave):
     MODEL = "Athlete"
     ALLOWED = "inputs must be finite; rk4_substep, max_speed, max_rate > 0"
 
-    author = "somersault-fmu"
     description = ("Planar 7-segment trampolinist (Blajer & Czaplicki 2001), 9 coordinates, "
                    "joint torques and bed reaction in; fixed-step RK4 sub-steps per doStep")
-    version = __version__
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        drop_repeated_path(self.resources)
-        self._params = [e[0] for e in interface.ATHLETE if e[1] == "parameter"]
-        self._inputs = [e[0] for e in interface.ATHLETE if e[1] == "input"]
-        self._bad = {}           # variable name -> non-finite or illegal value it was set to
-        self._fault = None       # message of a parameter fault found at initialization
-        self._t0 = 0.0
-        self._time = 0.0         # [s] communication point the next doStep must start at
+        self._start_bookkeeping(interface.ATHLETE)
         self._p = None           # model.Params of the current body
         self._x = np.zeros(18)
         self._values = [0.0] * 18  # self._x as floats: the state outputs
         self._derived = {}         # derived output name -> value, for the current state
         self._dirty = True       # parameters changed since the outputs were computed
         self._stale_groups = set(DERIVED_GROUPS)  # derived outputs not yet computed for this state
-        self._initialized = False
         for name, causality, unit, desc, start in interface.ATHLETE:
             if causality == "parameter":
                 setattr(self, name, float(start))

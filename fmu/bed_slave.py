@@ -12,13 +12,12 @@ get_real and set_real are overridden with table look-ups for the inputs and the 
 
 import math
 
-from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.fmi2slave import Fmi2Slave
-from slave_stepping import SteppingChecks, drop_repeated_path
+from slave_stepping import SteppingChecks
 from pythonfmu.variables import Boolean, Real
 
-from somersault_physics import __version__, interface
+from somersault_physics import interface
 from somersault_physics.bed import BedCoefficients, BedContact
 
 OUTPUTS = ("bed_Rx", "bed_Ry", "bed_MA", "in_contact", "deflection")
@@ -29,23 +28,13 @@ class BedSlave(SteppingChecks, Fmi2Slave):
     MODEL = "Bed"
     ALLOWED = "inputs must be finite; parameters are fixed after initialization"
 
-    author = "somersault-fmu"
     description = ("Weightless trampoline bed (Blajer & Czaplicki 2001, Appendix A): reaction on the "
                    "ankle and moment on the foot from the ankle pose, direct feedthrough")
-    version = __version__
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        drop_repeated_path(self.resources)
-        self._params = [e[0] for e in interface.BED if e[1] == "parameter"]
-        self._inputs = [e[0] for e in interface.BED if e[1] == "input"]
-        self._bad = {}
-        self._fault = None
-        self._t0 = 0.0
-        self._time = 0.0
+        self._start_bookkeeping(interface.BED)
         self._stale = True        # inputs or parameters changed since the outputs were computed
-        self._initialized = False
         self._contact = None      # BedContact: holds the touchdown point
         for name, causality, unit, desc, start in interface.BED:
             if causality == "parameter":

@@ -2,14 +2,18 @@
 
 Bundled identically into Athlete.fmu and Bed.fmu (one name, one content: whichever copy an
 interpreter imports first serves both). A slave mixes this in before Fmi2Slave, names itself in
-MODEL, keeps the communication point in self._time, records a parameter fault in self._fault and
-non-finite or illegal values in self._bad, and implements _advance(t, h).
+MODEL, calls _start_bookkeeping(its interface table) in __init__ (the communication point in
+self._time, a parameter fault in self._fault, non-finite or illegal values in self._bad) and
+implements _advance(t, h). The author, version and default experiment of both FMUs are here too.
 """
 
 import math
 import sys
 
+from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Status
+
+from somersault_physics import __version__
 
 # Relative slack on "the communication point continues the last one": a master on the grid
 # t0 + n h and one that adds h each step differ by a few ulp, never by 1e-9 of the time.
@@ -28,6 +32,20 @@ class SteppingChecks:
 
     MODEL = "FMU"
     ALLOWED = "inputs must be finite"  # what legal values are, for the message of a bad value
+    author = "somersault-fmu"
+    version = __version__
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
+
+    def _start_bookkeeping(self, table):
+        """The state both slaves keep, from their interface table (interface.ATHLETE or .BED)."""
+        drop_repeated_path(self.resources)
+        self._params = [e[0] for e in table if e[1] == "parameter"]
+        self._inputs = [e[0] for e in table if e[1] == "input"]
+        self._bad = {}           # variable name -> non-finite or illegal value it was set to
+        self._fault = None       # message of a parameter fault found at initialization
+        self._t0 = 0.0
+        self._time = 0.0         # [s] communication point the next doStep must start at
+        self._initialized = False
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self._t0 = float(start_time)
