@@ -115,16 +115,22 @@ class Slave:
             shutil.rmtree(self.unzipdir, ignore_errors=True)
 
 
-def run_c_api(athlete, bed, torques, h=H):
-    """The coupled run through the FMUs' C API; (states (n, 24) per RECORD, inputs (n, 9), steps done)."""
+def _run_buffers(athlete, bed, torques):
+    """What both coupled runs start from: step count, the record (n, len(RECORD)) and inputs (n, 9)
+    arrays, and the (value references, ctypes array) pairs of the record, the bed's inputs and
+    outputs and the athlete's inputs."""
     n = len(torques)
     rec = np.zeros((n, len(RECORD)))
     inputs = np.zeros((n, 9))
     inputs[:, :6] = torques
-    vr_rec, a_rec = athlete.refs(RECORD)
-    vr_bin, a_bin = bed.refs(COUPLED)
-    vr_bout, a_bout = bed.refs(REACTION)
-    vr_ain, a_ain = athlete.refs(TAUS + REACTION)
+    return (n, rec, inputs, athlete.refs(RECORD), bed.refs(COUPLED), bed.refs(REACTION),
+            athlete.refs(TAUS + REACTION))
+
+
+def run_c_api(athlete, bed, torques, h=H):
+    """The coupled run through the FMUs' C API; (states (n, 24) per RECORD, inputs (n, 9), steps done)."""
+    n, rec, inputs, (vr_rec, a_rec), (vr_bin, a_bin), (vr_bout, a_bout), (vr_ain, a_ain) = \
+        _run_buffers(athlete, bed, torques)
     ca, cb = athlete.component, bed.component
     a_get, a_set, a_step = athlete.get_real, athlete.set_real, athlete.do_step
     b_get, b_set, b_step = bed.get_real, bed.set_real, bed.do_step
@@ -182,14 +188,8 @@ def c_loop():
 def run_c_loop(athlete, bed, torques, h=H):
     """The same coupled run with the stepping loop in C (cosim_loop.c); (states, inputs, steps done)."""
     loop = c_loop()
-    n = len(torques)
-    rec = np.zeros((n, len(RECORD)))
-    inputs = np.zeros((n, 9))
-    inputs[:, :6] = torques
-    vr_rec, a_rec = athlete.refs(RECORD)
-    vr_bin, a_bin = bed.refs(COUPLED)
-    vr_bout, a_bout = bed.refs(REACTION)
-    vr_ain, a_ain = athlete.refs(TAUS + REACTION)
+    n, rec, inputs, (vr_rec, a_rec), (vr_bin, a_bin), (vr_bout, a_bout), (vr_ain, a_ain) = \
+        _run_buffers(athlete, bed, torques)
     slaves = [_CSlave(s.addresses["fmi2GetReal"], s.addresses["fmi2SetReal"], s.addresses["fmi2DoStep"],
                       s.component) for s in (athlete, bed)]
     done = loop(ctypes.byref(slaves[0]), ctypes.byref(slaves[1]), a_rec, len(RECORD), a_bin, a_bout, a_ain,
